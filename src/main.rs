@@ -299,11 +299,11 @@ fn run(cli: Cli) -> Result<()> {
         Command::Run { experiment } => {
             let (exp, name) = Experiment::read(&experiment)?;
             let t0 = std::time::Instant::now();
-            let (done, skipped) = runner::run_plan(&exp, &name, &experiment, None)?;
+            let counts = runner::run_plan(&exp, &name, &experiment, None)?;
             let (md, missing) = runner::collect(&exp, &name, &experiment)?;
             out!("{md}");
             eprintln!(
-                "{name}: {done} runs executed, {skipped} skipped, in {:.0} s; tables in {}",
+                "{name}: {counts}, in {:.0} s; tables in {}",
                 t0.elapsed().as_secs_f64(),
                 exp.output(&name).display()
             );
@@ -323,8 +323,8 @@ fn run(cli: Cli) -> Result<()> {
             }
             SweepAction::Run { experiment, shard } => {
                 let (exp, name) = Experiment::read(&experiment)?;
-                let (done, skipped) = runner::run_plan(&exp, &name, &experiment, Some(runner::Shard::parse(&shard)?))?;
-                eprintln!("{name} shard {shard}: {done} runs executed, {skipped} skipped");
+                let counts = runner::run_plan(&exp, &name, &experiment, Some(runner::Shard::parse(&shard)?))?;
+                eprintln!("{name} shard {shard}: {counts}");
                 Ok(())
             }
             SweepAction::Collect { experiment } => {

@@ -1,6 +1,6 @@
 //! The experiment runner end to end (issue 6), on a tiny generated benchmark: a run produces
-//! the table, a second invocation skips every finished run, and three shards collected give
-//! the same table as one unsharded run.
+//! the table, a second invocation skips every finished run, three shards collected give the
+//! same table as one unsharded run, and another experiment containing identical runs copies them.
 
 use std::path::Path;
 use std::process::Command;
@@ -42,7 +42,7 @@ fn run_resume_and_shards_give_one_table() {
         std::fs::write(d.join("tiny.json"), EXPERIMENT).unwrap();
     }
     let (table, log) = kinirl(&a, &["run", "tiny.json"]);
-    assert!(log.contains("8 runs executed, 0 skipped"), "{log}");
+    assert!(log.contains("8 runs executed, 0 reused from other experiments, 0 skipped"), "{log}");
     for method in ["EKF", "BC", "Random", "Ours"] {
         assert!(table.contains(&format!("| {method} |")), "{method} missing from\n{table}");
     }
@@ -63,7 +63,7 @@ fn run_resume_and_shards_give_one_table() {
     );
 
     let (again, log) = kinirl(&a, &["run", "tiny.json"]);
-    assert!(log.contains("0 runs executed, 8 skipped"), "{log}");
+    assert!(log.contains("0 runs executed, 0 reused from other experiments, 8 skipped"), "{log}");
     assert_eq!(again, table);
 
     for shard in ["0/3", "1/3", "2/3"] {
@@ -73,5 +73,37 @@ fn run_resume_and_shards_give_one_table() {
     assert_eq!(collected, table, "sharded and unsharded tables differ");
     let (plan_text, _) = kinirl(&b, &["sweep", "plan", "tiny.json"]);
     assert_eq!(plan_text.lines().filter(|l| l.contains(" done ")).count(), 8);
+
+    // A second experiment sharing the dataset and seed 0 with the first: its Random and Ours
+    // runs at the default learning rate are the same runs and are copied; Ours at another
+    // learning rate is new.
+    let other = EXPERIMENT
+        .replace(r#"{ "name": "EKF", "kind": "ekf" },"#, "")
+        .replace(r#""sweep": { "seed": [0, 1] }"#, r#""sweep": { "seed": [0], "train.lr": [0.0005, 0.001] }"#)
+        .replace(r#"{ "name": "BC", "kind": "bc" },"#, "");
+    std::fs::write(a.join("other.json"), other).unwrap();
+    let (_, log) = kinirl(&a, &["run", "other.json"]);
+    assert!(log.contains("1 runs executed, 2 reused from other experiments, 0 skipped"), "{log}");
+    let adopted: Vec<serde_json::Value> =
+        serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(a.join("runs/other/plan.json")).unwrap())
+            .unwrap()
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|r| {
+                let run = a.join("runs/other/runs").join(r["id"].as_str().unwrap());
+                let meta: serde_json::Value =
+                    serde_json::from_str(&std::fs::read_to_string(run.join("run.json")).ok()?).ok()?;
+                meta.get("reused_from")
+                    .map(|_| serde_json::from_str(&std::fs::read_to_string(run.join("result.json")).unwrap()).unwrap())
+            })
+            .collect();
+    assert_eq!(adopted.len(), 2);
+    for r in &adopted {
+        assert!(r["point"]["train.lr"].is_number() || r["kind"] == "random", "point not rewritten: {}", r["point"]);
+        if let Some(ckpt) = r["train"]["best_checkpoint"].as_str() {
+            assert!(ckpt.starts_with("runs/other/runs/") && a.join(ckpt).is_file(), "{ckpt}");
+        }
+    }
     std::fs::remove_dir_all(&root).unwrap();
 }

@@ -6,6 +6,11 @@
 //! `train/` (checkpoints and the step log, for trained methods) and `result.json` (the
 //! evaluation report and per-sample scores), written last and atomically: its presence with a
 //! matching hash means the run is done.
+//!
+//! Experiments share runs: a run whose hash matches a finished run of another experiment under
+//! the same output root (the same method, dataset, seed and resolved configuration — the
+//! ablations' common baseline, for one) is copied from there instead of being recomputed, and
+//! its `run.json` records where it came from.
 
 use super::{Experiment, MethodKind, RunPlan};
 use crate::data::dataset::Dataset;
@@ -184,36 +189,118 @@ impl Shard {
     }
 }
 
-/// Runs the experiment's plan (or one shard of it), skipping finished runs. Returns how many
-/// runs were executed and skipped.
-pub fn run_plan(exp: &Experiment, name: &str, path: &Path, shard: Option<Shard>) -> Result<(usize, usize)> {
+/// A finished run of another experiment with the same hash, as its run directory.
+fn identical_elsewhere(out: &Path, plan: &RunPlan) -> Option<PathBuf> {
+    let root = out.parent().filter(|p| !p.as_os_str().is_empty())?;
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(root).ok()?.flatten().map(|e| e.path()).collect();
+    dirs.sort();
+    dirs.into_iter()
+        .filter(|d| d.as_path() != out)
+        .find(|d| read_result(d, plan).is_some())
+        .map(|d| d.join("runs").join(&plan.id))
+}
+
+fn copy_dir(from: &Path, to: &Path) -> Result<()> {
+    std::fs::create_dir_all(to).map_err(|e| Error::io(to, e))?;
+    for entry in std::fs::read_dir(from).map_err(|e| Error::io(from, e))? {
+        let path = entry.map_err(|e| Error::io(from, e))?.path();
+        let dest = to.join(path.file_name().expect("directory entries have names"));
+        if path.is_dir() {
+            copy_dir(&path, &dest)?;
+        } else {
+            std::fs::copy(&path, &dest).map_err(|e| Error::io(&path, e))?;
+        }
+    }
+    Ok(())
+}
+
+/// Copies the finished run `src` (of another experiment) into this experiment's output, with
+/// this plan's sweep point and checkpoint paths; assembled in a temporary directory and renamed
+/// into place, so an interruption leaves either nothing or the whole run.
+fn adopt(src: &Path, plan: &RunPlan, exp_name: &str, out: &Path) -> Result<()> {
+    let dir = out.join("runs").join(&plan.id);
+    let tmp = out.join("runs").join(format!("{}.tmp", plan.id));
+    let _ = std::fs::remove_dir_all(&tmp);
+    copy_dir(src, &tmp)?;
+    let result_path = tmp.join("result.json");
+    let text = std::fs::read(&result_path).map_err(|e| Error::io(&result_path, e))?;
+    let mut result: RunResult =
+        serde_json::from_slice(&text).map_err(|e| Error::invalid(result_path.display().to_string(), e.to_string()))?;
+    result.point = plan.point.clone();
+    if let Some(t) = result.train.as_mut() {
+        let rel = t.best_checkpoint.strip_prefix(src).unwrap_or(Path::new("train/best.safetensors"));
+        t.best_checkpoint = dir.join(rel);
+    }
+    crate::io::write_json_atomic(&result_path, &result)?;
+    crate::io::write_json_atomic(
+        &tmp.join("run.json"),
+        &serde_json::json!({ "experiment": exp_name, "plan": plan, "reused_from": src, "code_version": result.code_version }),
+    )?;
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::rename(&tmp, &dir).map_err(|e| Error::io(&dir, e))
+}
+
+/// How a plan (or shard) went.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Counts {
+    /// Runs trained and evaluated now.
+    pub executed: usize,
+    /// Runs copied from another experiment's identical run.
+    pub reused: usize,
+    /// Runs already finished in this experiment.
+    pub skipped: usize,
+}
+
+impl std::fmt::Display for Counts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} runs executed, {} reused from other experiments, {} skipped",
+            self.executed, self.reused, self.skipped
+        )
+    }
+}
+
+/// Runs the experiment's plan (or one shard of it), skipping finished runs and copying runs
+/// another experiment already finished.
+pub fn run_plan(exp: &Experiment, name: &str, path: &Path, shard: Option<Shard>) -> Result<Counts> {
     let plan = exp.plan(path)?;
     let out = exp.output(name);
     let mine: Vec<&RunPlan> =
         plan.iter().enumerate().filter(|(k, _)| shard.is_none_or(|s| s.owns(*k))).map(|(_, r)| r).collect();
     let todo: Vec<&RunPlan> = mine.iter().copied().filter(|r| !is_done(&out, r)).collect();
-    let skipped = mine.len() - todo.len();
-    if todo.is_empty() {
-        eprintln!(
-            "{name}: all {} runs of this {} are done",
-            mine.len(),
-            if shard.is_some() { "shard" } else { "plan" }
-        );
-        return Ok((0, skipped));
+    let mut counts = Counts { executed: 0, reused: 0, skipped: mine.len() - todo.len() };
+    if !todo.is_empty() {
+        crate::io::write_json_atomic(&out.join("plan.json"), &plan)?;
+    }
+    let mut fresh = Vec::new();
+    for run in todo {
+        match identical_elsewhere(&out, run) {
+            Some(src) => {
+                adopt(&src, run, name, &out)?;
+                eprintln!("{name}: run {} reused from {}", run.id, src.display());
+                counts.reused += 1;
+            }
+            None => fresh.push(run),
+        }
+    }
+    if fresh.is_empty() {
+        eprintln!("{name}: nothing to compute in this {}", if shard.is_some() { "shard" } else { "plan" });
+        return Ok(counts);
     }
     let dir = ensure_dataset(exp, name)?;
     let data = Dataset::load(&dir, Grid::square(80), PathPolicy::Error)?;
-    crate::io::write_json_atomic(&out.join("plan.json"), &plan)?;
-    let mut progress = Progress::new(name, todo.len() as u64);
-    eprintln!("{name}: {} runs to do, {skipped} already done", todo.len());
-    for (k, run) in todo.iter().enumerate() {
+    let mut progress = Progress::new(name, fresh.len() as u64);
+    eprintln!("{name}: {} runs to compute ({counts})", fresh.len());
+    for (k, run) in fresh.iter().enumerate() {
         let point = serde_json::to_string(&run.point).unwrap_or_default();
-        eprintln!("{name}: run {}/{} {} ({}, seed {}, {point})", k + 1, todo.len(), run.id, run.method.name, run.seed);
+        eprintln!("{name}: run {}/{} {} ({}, seed {}, {point})", k + 1, fresh.len(), run.id, run.method.name, run.seed);
         execute(run, name, &data, &out)?;
+        counts.executed += 1;
         progress.inc(1, &run.id);
     }
     progress.finish();
-    Ok((todo.len(), skipped))
+    Ok(counts)
 }
 
 /// Reads every finished run of the plan and writes `table.md`, `table.csv` and `table.json`
