@@ -17,7 +17,7 @@
 //! default, as the code), or annealed linearly or geometrically from `start` to `end`.
 
 use super::grid::{Grid, N_ACTIONS};
-use super::simd::{exp, fmax, simd_dispatch};
+use super::simd::{exp, fmax, ln, simd_dispatch};
 use super::value::Backup;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -119,8 +119,10 @@ fn shifted(g: Grid, f: &[f64]) -> [Vec<f64>; N_ACTIONS] {
 
 simd_dispatch! {
     /// Per state: `log π = l − max l − log Σ exp(l − max l)`, written over the logits in place,
-    /// and `π = exp(log π)`, returned. A state whose logits are all −∞ gets NaN (reported by
-    /// the caller).
+    /// and `π = exp(l − max l) / Σ exp(l − max l)`, returned. The exponentials are computed once,
+    /// in double precision, summed there and kept in single precision for `π`; the sum lies in
+    /// [1, 4], so its logarithm needs no special cases. A state whose logits are all −∞ gets NaN
+    /// (reported by the caller).
     fn normalise(logit: &mut [Vec<f64>; N_ACTIONS]) -> [Vec<f32>; N_ACTIONS] {
         let n = logit[0].len();
         let mut m = vec![0.0; n];
@@ -131,21 +133,23 @@ simd_dispatch! {
             }
         }
         let mut sum = vec![0.0; n];
-        for l in logit.iter() {
-            for ((acc, &x), &mx) in sum.iter_mut().zip(&l[..n]).zip(&m) {
-                *acc += exp(x - mx);
+        let mut prob: [Vec<f32>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; n]);
+        for (l, p) in logit.iter().zip(prob.iter_mut()) {
+            for (((acc, &x), &mx), p) in sum.iter_mut().zip(&l[..n]).zip(&m).zip(&mut p[..n]) {
+                let e = exp(x - mx);
+                *acc += e;
+                *p = e as f32;
             }
         }
-        // The logarithm is a library call: keep it out of the vectorised loops.
-        for (m, s) in m.iter_mut().zip(&sum) {
-            *m += s.ln();
+        // `m` becomes the log-normaliser, `sum` the probability scale.
+        for (m, s) in m.iter_mut().zip(sum.iter_mut()) {
+            *m += ln(*s);
+            *s = 1.0 / *s;
         }
-        // Recomputing the exponentials is cheaper than storing and reloading them.
-        let mut prob: [Vec<f32>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; n]);
         for (l, p) in logit.iter_mut().zip(prob.iter_mut()) {
-            for ((x, p), &lse) in l[..n].iter_mut().zip(p[..n].iter_mut()).zip(&m) {
+            for (((x, p), &lse), &scale) in l[..n].iter_mut().zip(&mut p[..n]).zip(&m).zip(&sum) {
                 *x -= lse;
-                *p = exp(*x) as f32;
+                *p *= scale as f32;
             }
         }
         prob

@@ -1,10 +1,12 @@
 //! Small numeric kernels shared by the MDP code, written so that the compiler vectorises them,
-//! and [`simd_dispatch!`], which compiles a kernel twice — for the baseline x86-64 target and
-//! for AVX2 + FMA — and picks the second at run time when the CPU has it. Both versions run
-//! the same operations in the same order (no fused multiply-add is introduced implicitly), so
-//! results do not depend on the CPU.
+//! and [`simd_dispatch!`], which compiles a kernel three times — for the baseline x86-64
+//! target, for AVX2 + FMA and for AVX-512 — and picks the widest the CPU has at run time. All
+//! versions run the same operations in the same order (the kernels are elementwise across
+//! lanes, and no fused multiply-add is introduced implicitly), so results do not depend on the
+//! CPU.
 
-/// Defines `fn name(args) -> ret { body }` with an AVX2 + FMA variant chosen at run time.
+/// Defines `fn name(args) -> ret { body }` with AVX2 + FMA and AVX-512 variants chosen at run
+/// time.
 macro_rules! simd_dispatch {
     ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident : $ty:ty),* $(,)?) -> $ret:ty $body:block) => {
         $(#[$meta])*
@@ -13,9 +15,17 @@ macro_rules! simd_dispatch {
             fn imp($($arg: $ty),*) -> $ret $body
             #[cfg(target_arch = "x86_64")]
             {
+                #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")]
+                fn avx512($($arg: $ty),*) -> $ret {
+                    imp($($arg),*)
+                }
                 #[target_feature(enable = "avx2,fma")]
                 fn avx2($($arg: $ty),*) -> $ret {
                     imp($($arg),*)
+                }
+                if $crate::mdp::simd::has_avx512() {
+                    // SAFETY: the CPU supports the features `avx512` is compiled for.
+                    return unsafe { avx512($($arg),*) };
                 }
                 if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
                     // SAFETY: the CPU supports the features `avx2` is compiled for.
@@ -27,6 +37,16 @@ macro_rules! simd_dispatch {
     };
 }
 pub(crate) use simd_dispatch;
+
+/// Whether the CPU has the AVX-512 subsets the widest kernels are compiled for.
+#[cfg(target_arch = "x86_64")]
+pub fn has_avx512() -> bool {
+    std::is_x86_feature_detected!("avx512f")
+        && std::is_x86_feature_detected!("avx512bw")
+        && std::is_x86_feature_detected!("avx512dq")
+        && std::is_x86_feature_detected!("avx512vl")
+        && std::is_x86_feature_detected!("fma")
+}
 
 /// `max` for finite values, as one instruction (no NaN handling, unlike `f64::max`).
 #[inline(always)]
@@ -91,6 +111,32 @@ pub fn exp(x: f64) -> f64 {
     p * f64::from_bits(t.to_bits().wrapping_add(1023) << 52)
 }
 
+/// `ln x` for positive, finite, normal `x`, branch-free so that loops over it vectorise:
+/// `x = 2ᵉ · m` with `m ∈ [√½, √2)` (exponent and mantissa taken from the bits, the exponent
+/// converted to a float by the same magic-number trick as in [`exp`]), then
+/// `ln m = 2 atanh z = 2 (z + z³/3 + …)` with `z = (m − 1)/(m + 1)`, `|z| ≤ 0.172`, to `z¹⁹`
+/// (relative error below 1e-15). Zero, negative, subnormal and non-finite `x` give garbage:
+/// callers guarantee the range (the policy's normaliser lies in [1, 4]).
+#[inline(always)]
+pub fn ln(x: f64) -> f64 {
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+    const TWO52: f64 = 4_503_599_627_370_496.0;
+    let bits = x.to_bits();
+    // The biased exponent as a float: 2⁵² + e, minus 2⁵².
+    let e = f64::from_bits(0x4330_0000_0000_0000 | (bits >> 52)) - TWO52 - 1023.0;
+    let m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    let big = m > std::f64::consts::SQRT_2;
+    let (m, e) = if big { (m * 0.5, e + 1.0) } else { (m, e) };
+    let z = (m - 1.0) / (m + 1.0);
+    let z2 = z * z;
+    let mut p = 1.0 / 19.0;
+    for c in [1.0 / 17.0, 1.0 / 15.0, 1.0 / 13.0, 1.0 / 11.0, 1.0 / 9.0, 1.0 / 7.0, 1.0 / 5.0, 1.0 / 3.0, 1.0] {
+        p = p * z2 + c;
+    }
+    e * LN2_HI + (2.0 * z * p + e * LN2_LO)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -106,6 +152,20 @@ mod tests {
         assert!(worst < 2e-14, "worst relative error {worst:e}");
         assert!(exp(-1000.0) < 1e-307);
         assert_eq!(exp(0.0), 1.0);
+    }
+
+    #[test]
+    fn fast_ln_is_accurate() {
+        let mut worst = 0.0f64;
+        for i in 0..300_000 {
+            // The policy's range [1, 4] densely, and normal numbers across the exponent range.
+            for x in [1.0 + i as f64 * 1e-5, 10f64.powf(-300.0 + i as f64 * 0.002)] {
+                let err = (ln(x) - x.ln()).abs() / x.ln().abs().max(1.0);
+                worst = worst.max(err);
+            }
+        }
+        assert!(worst < 1e-15, "worst error {worst:e}");
+        assert_eq!(ln(1.0), 0.0);
     }
 
     #[test]

@@ -3,7 +3,8 @@
 //! Expected SVF: `D₀ = δ(start)`, `D_{t+1}(s') = Σ_{s,a: T(s,a) = s'} D_t(s) · π(a|s)`, and
 //! `E[SVF] = Σ_{t=0}^{T−1} D_t` over a horizon of `T` time steps (`T − 1` propagations), as the
 //! authors' `find_svf` with `T = len(future path)`. Its total mass is exactly `T`. Mass can only
-//! spread one cell per step, so each propagation is restricted to the diamond's bounding box.
+//! spread one cell per step, so propagation `t` is restricted to the diamond of cells within
+//! Manhattan distance `t` of the start.
 //!
 //! The propagation runs in single precision (as the policy's probabilities are stored), and
 //! masses below [`FLUSH`] are set to zero after each step: far from the likely paths the mass
@@ -32,7 +33,6 @@ pub fn expected_svf_seq(policies: &[Policy], start: Cell, horizon: usize) -> Res
     if !g.contains(start) {
         return Err(Error::invalid("SVF start", format!("cell {start:?} is outside the grid")));
     }
-    let (rows, cols) = (g.rows, g.cols);
     let mut d = vec![0.0f32; g.len()];
     let mut next = vec![0.0f32; g.len()];
     let mut svf = vec![0.0f32; g.len()];
@@ -41,14 +41,10 @@ pub fn expected_svf_seq(policies: &[Policy], start: Cell, horizon: usize) -> Res
     }
     d[g.index(start)] = 1.0;
     svf[g.index(start)] = 1.0;
-    let (sx, sy) = (start.0 as usize, start.1 as usize);
+    let start = (start.0 as usize, start.1 as usize);
     for t in 1..horizon {
-        // Mass at step t lies within Manhattan distance t of the start: rows and columns of
-        // the new step's bounding box.
-        let rows_out = (sx.saturating_sub(t), (sx + t).min(rows - 1));
-        let cols_out = (sy.saturating_sub(t), (sy + t).min(cols - 1));
         let policy = &policies[(t - 1).min(policies.len() - 1)];
-        propagate(&d, &mut next, &mut svf, policy, rows_out, cols_out);
+        propagate(&d, &mut next, &mut svf, policy, start, t);
         std::mem::swap(&mut d, &mut next);
     }
     Ok(svf.into_iter().map(f64::from).collect())
@@ -95,16 +91,18 @@ fn border_cell(d: &[f32], policy: &Policy, x: usize, y: usize) -> f32 {
 }
 
 simd_dispatch! {
-    /// One step of visitation in "pull" form: every cell of the box `rows_out × cols_out`
-    /// (inclusive) gets `next(s') = Σ_{(s, a) → s'} d(s) π(a|s)` — from its four neighbours, plus
-    /// the moves that stay put at the border — and `svf += next` there. Every cell of the box is
-    /// assigned, so `next` needs no clearing (outside the box it is still zero: boxes only grow).
-    fn propagate(d: &[f32], next: &mut [f32], svf: &mut [f32], policy: &Policy, rows_out: (usize, usize), cols_out: (usize, usize)) -> () {
+    /// Propagation `t` in "pull" form: every cell within Manhattan distance `t` of `start` gets
+    /// `next(s') = Σ_{(s, a) → s'} d(s) π(a|s)` — from its four neighbours, plus the moves that
+    /// stay put at the border — and `svf += next` there. Every cell of the diamond is assigned,
+    /// so `next` needs no clearing (outside it, it is still zero: the diamonds only grow).
+    fn propagate(d: &[f32], next: &mut [f32], svf: &mut [f32], policy: &Policy, start: (usize, usize), t: usize) -> () {
         let g = policy.grid;
         let (rows, cols) = (g.rows, g.cols);
         let [right, up, left, down] = &policy.prob;
-        let (y0, y1) = cols_out;
-        for x in rows_out.0..=rows_out.1 {
+        let (sx, sy) = start;
+        for x in sx.saturating_sub(t)..=(sx + t).min(rows - 1) {
+            let w = t - x.abs_diff(sx);
+            let (y0, y1) = (sy.saturating_sub(w), (sy + w).min(cols - 1));
             let row = x * cols;
             // A border cell: from its on-grid neighbours, plus the moves that stay put.
             let cell = |y: usize| -> f32 { border_cell(d, policy, x, y) };
@@ -112,14 +110,13 @@ simd_dispatch! {
             // bottom, take the vectorised path.
             let (lo, hi) = (y0.max(1), y1.min(cols - 2) + 1);
             if x > 0 && x + 1 < rows && lo < hi {
-                let n = hi - lo;
                 let (a, b) = (row + lo, row + hi);
                 let (fr, pr) = (&d[a - 1..b - 1], &right[a - 1..b - 1]);
                 let (fl, pl) = (&d[a + 1..b + 1], &left[a + 1..b + 1]);
                 let (fu, pu) = (&d[a - cols..b - cols], &up[a - cols..b - cols]);
                 let (fd, pd) = (&d[a + cols..b + cols], &down[a + cols..b + cols]);
                 let (out, acc) = (&mut next[a..b], &mut svf[a..b]);
-                for i in 0..n {
+                for i in 0..hi - lo {
                     let v = fr[i] * pr[i] + fl[i] * pl[i] + fu[i] * pu[i] + fd[i] * pd[i];
                     let v = if v < FLUSH { 0.0 } else { v };
                     out[i] = v;
