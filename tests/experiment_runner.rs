@@ -99,6 +99,28 @@ fn run_resume_and_shards_give_one_table() {
             })
             .collect();
     assert_eq!(adopted.len(), 2);
+    // The second learning rate is compared with the first, paired on the same test samples:
+    // with one seed and finite NLLs that is the difference of the means, and zero for the
+    // random policy, whose run the two points share.
+    let table: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("runs/other/table.json")).unwrap()).unwrap();
+    let row = |method: &str, lr: f64| {
+        table["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["method"] == method && r["point"]["train.lr"].as_f64() == Some(lr))
+            .unwrap_or_else(|| panic!("no {method} row at lr {lr}: {table}"))
+            .clone()
+    };
+    let (base, other) = (row("Ours", 0.0005), row("Ours", 0.001));
+    assert!(base["vs_first"].is_null());
+    let d = other["vs_first"]["nll"]["mean"].as_f64().unwrap();
+    let want = other["nll"]["mean"].as_f64().unwrap() - base["nll"]["mean"].as_f64().unwrap();
+    assert!((d - want).abs() < 1e-9, "paired ΔNLL {d} vs difference of means {want}");
+    assert_eq!(row("Random", 0.001)["vs_first"]["nll"]["mean"].as_f64(), Some(0.0));
+    let md = std::fs::read_to_string(a.join("runs/other/table.md")).unwrap();
+    assert!(md.contains("ΔNLL") && md.contains("paired on the same test samples"), "{md}");
     for r in &adopted {
         assert!(r["point"]["train.lr"].is_number() || r["kind"] == "random", "point not rewritten: {}", r["point"]);
         if let Some(ckpt) = r["train"]["best_checkpoint"].as_str() {

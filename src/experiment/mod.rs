@@ -210,7 +210,7 @@ impl Experiment {
         Value::Object(v)
     }
 
-    /// Expands the experiment into its runs (deduplicated, sorted by id). `path` names the file
+    /// Expands the experiment into its runs (deduplicated, in sweep order). `path` names the file
     /// in errors.
     pub fn plan(&self, path: &Path) -> Result<Vec<RunPlan>> {
         let bad = |json_path: &str, detail: String| Error::Config {
@@ -252,7 +252,10 @@ impl Experiment {
                 .collect();
         }
         let dataset_id = serde_json::to_value(&self.dataset).expect("serialisable");
-        let mut runs: BTreeMap<String, RunPlan> = BTreeMap::new();
+        // Runs in sweep order (the Cartesian product of the values as written, then seeds, then
+        // methods), each once: a run that several points share appears at its first point.
+        let mut runs: Vec<RunPlan> = Vec::new();
+        let mut seen = std::collections::BTreeSet::new();
         for point in points {
             let mut sections = self.sections();
             let mut seeds = self.seeds.clone();
@@ -289,18 +292,20 @@ impl Experiment {
                         .filter(|(k, _)| method.kind.trains() || k.starts_with("evaluate") || k.as_str() == "seed")
                         .map(|(k, v)| (k.clone(), v.clone()))
                         .collect();
-                    runs.entry(id.clone()).or_insert(RunPlan {
-                        id,
-                        method: method.clone(),
-                        point: point_used,
-                        seed,
-                        config: config.clone(),
-                        hash,
-                    });
+                    if seen.insert(id.clone()) {
+                        runs.push(RunPlan {
+                            id,
+                            method: method.clone(),
+                            point: point_used,
+                            seed,
+                            config: config.clone(),
+                            hash,
+                        });
+                    }
                 }
             }
         }
-        Ok(runs.into_values().collect())
+        Ok(runs)
     }
 }
 

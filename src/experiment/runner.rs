@@ -309,14 +309,22 @@ pub fn collect(exp: &Experiment, name: &str, path: &Path) -> Result<(String, Vec
     let plan = exp.plan(path)?;
     let out = exp.output(name);
     let mut results = Vec::new();
+    let mut samples = super::table::Samples::new();
     let mut missing = Vec::new();
     for run in &plan {
         match read_result(&out, run) {
-            Some(r) => results.push(r),
+            Some(r) => {
+                let path = out.join("runs").join(&run.id).join("samples.json");
+                let per_sample = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+                let per_sample = serde_json::from_slice(&per_sample)
+                    .map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;
+                samples.insert(run.id.clone(), per_sample);
+                results.push(r);
+            }
             None => missing.push(run.id.clone()),
         }
     }
-    let rows = super::table::rows(exp, &plan, &results);
+    let rows = super::table::rows(exp, &plan, &results, &samples);
     let mut md = super::table::markdown(name, &exp.description, &rows);
     if !missing.is_empty() {
         md.push_str(&format!("\n**Incomplete:** {} of {} runs have no result yet.\n", missing.len(), plan.len()));

@@ -1,12 +1,16 @@
 //! Aggregating run results into tables: for every sweep point and method, the mean over seeds
 //! of each run's mean test NLL and Hausdorff distance (and ADE/FDE), with a 95% interval over
 //! seeds (Student t). With a single seed the interval shown is the one over test samples.
-//! Written as markdown, CSV and JSON.
+//! Every other sweep point is also compared with the first, paired on the same test samples:
+//! per sample, this point's score minus the first point's, averaged over the seeds both ran,
+//! then the mean and its 95% interval over samples — much tighter than comparing the seed means,
+//! because the samples' difficulty cancels. Written as markdown, CSV and JSON.
 
 use super::runner::RunResult;
 use super::{Experiment, RunPlan};
+use crate::metrics::nan_as_null;
 use crate::metrics::{mean_ci, MeanCi};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::collections::BTreeMap;
 
@@ -31,6 +35,72 @@ pub struct Row {
     pub interval_over_seeds: bool,
     /// Samples with an infinite NLL, summed over seeds.
     pub infinite_nll: usize,
+    /// The paired comparison with the first sweep point (none for the first point itself).
+    pub vs_first: Option<Paired>,
+}
+
+/// This point minus the first sweep point, per test sample (averaged over the seeds both ran),
+/// as mean ± 95% interval over samples. Samples with an infinite NLL (or no Hausdorff
+/// distance) in either run are left out of that difference.
+#[derive(Clone, Debug, Serialize)]
+pub struct Paired {
+    /// NLL difference.
+    pub nll: MeanCi,
+    /// Hausdorff distance difference.
+    pub hausdorff: MeanCi,
+    /// Seeds paired.
+    pub seeds: usize,
+}
+
+/// What the paired comparison reads of one sample in a run's `samples.json` (an infinite
+/// NLL is written as `null` and read as NaN).
+#[derive(Clone, Debug, Deserialize)]
+pub struct SampleScore {
+    /// Sample id.
+    pub id: String,
+    /// Its NLL.
+    pub nll: NllScore,
+    /// Its Hausdorff distance.
+    #[serde(with = "nan_as_null")]
+    pub hausdorff: f64,
+}
+
+/// The NLL's value, as `samples.json` holds it.
+#[derive(Clone, Debug, Deserialize)]
+pub struct NllScore {
+    /// The value (NaN when it was infinite).
+    #[serde(with = "nan_as_null")]
+    pub value: f64,
+}
+
+/// Per-run sample scores, by run id.
+pub type Samples = BTreeMap<String, Vec<SampleScore>>;
+
+fn paired(this: &[&RunResult], first: &[&RunResult], samples: &Samples) -> Option<Paired> {
+    // Per sample id: (Σ ΔNLL, seeds with a finite NLL pair, Σ ΔHausdorff, seeds).
+    let mut acc: BTreeMap<&str, (f64, usize, f64, usize)> = BTreeMap::new();
+    let mut seeds = 0;
+    for r in this {
+        let Some(b) = first.iter().find(|b| b.seed == r.seed) else { continue };
+        let (Some(mine), Some(theirs)) = (samples.get(&r.id), samples.get(&b.id)) else { continue };
+        seeds += 1;
+        let by_id: BTreeMap<&str, &SampleScore> = theirs.iter().map(|s| (s.id.as_str(), s)).collect();
+        for s in mine {
+            let Some(t) = by_id.get(s.id.as_str()) else { continue };
+            let e = acc.entry(s.id.as_str()).or_default();
+            if s.nll.value.is_finite() && t.nll.value.is_finite() {
+                e.0 += s.nll.value - t.nll.value;
+                e.1 += 1;
+            }
+            if s.hausdorff.is_finite() && t.hausdorff.is_finite() {
+                e.2 += s.hausdorff - t.hausdorff;
+                e.3 += 1;
+            }
+        }
+    }
+    let nll: Vec<f64> = acc.values().filter(|e| e.1 > 0).map(|e| e.0 / e.1 as f64).collect();
+    let hausdorff: Vec<f64> = acc.values().filter(|e| e.3 > 0).map(|e| e.2 / e.3 as f64).collect();
+    (seeds > 0).then(|| Paired { nll: mean_ci(&nll), hausdorff: mean_ci(&hausdorff), seeds })
 }
 
 fn without_seed(p: &BTreeMap<String, Value>) -> BTreeMap<String, Value> {
@@ -43,7 +113,7 @@ fn matches(run_point: &BTreeMap<String, Value>, point: &BTreeMap<String, Value>)
 }
 
 /// Builds the rows in plan order: sweep points as planned, methods in the experiment's order.
-pub fn rows(exp: &Experiment, plan: &[RunPlan], results: &[RunResult]) -> Vec<Row> {
+pub fn rows(exp: &Experiment, plan: &[RunPlan], results: &[RunResult], samples: &Samples) -> Vec<Row> {
     let mut points: Vec<BTreeMap<String, Value>> = Vec::new();
     let full: Vec<&RunPlan> = plan.iter().filter(|r| r.method.kind.trains()).collect();
     for r in if full.is_empty() { plan.iter().collect() } else { full } {
@@ -55,11 +125,14 @@ pub fn rows(exp: &Experiment, plan: &[RunPlan], results: &[RunResult]) -> Vec<Ro
     let mut out = Vec::new();
     for point in &points {
         for m in &exp.methods {
-            let runs: Vec<&RunResult> =
-                results.iter().filter(|r| r.method == m.name && r.kind == m.kind && matches(&r.point, point)).collect();
+            let at = |p: &BTreeMap<String, Value>| -> Vec<&RunResult> {
+                results.iter().filter(|r| r.method == m.name && r.kind == m.kind && matches(&r.point, p)).collect()
+            };
+            let runs = at(point);
             if runs.is_empty() {
                 continue;
             }
+            let vs_first = (point != &points[0]).then(|| paired(&runs, &at(&points[0]), samples)).flatten();
             let over_seeds = runs.len() > 1;
             let agg = |f: &dyn Fn(&RunResult) -> MeanCi| {
                 if over_seeds {
@@ -78,6 +151,7 @@ pub fn rows(exp: &Experiment, plan: &[RunPlan], results: &[RunResult]) -> Vec<Ro
                 fde: agg(&|r| r.report.overall.fde),
                 interval_over_seeds: over_seeds,
                 infinite_nll: runs.iter().map(|r| r.report.overall.infinite_nll).sum(),
+                vs_first,
             });
         }
     }
@@ -98,13 +172,26 @@ pub fn markdown(title: &str, description: &str, rows: &[Row]) -> String {
         s.push_str(&format!("{description}\n\n"));
     }
     s.push_str("Test split. Mean ± 95% interval: over seeds when several seeds ran, otherwise over test samples.\n\n");
+    let first = rows.first().map(|r| &r.point);
+    let compared = rows.iter().any(|r| &r.point != first.expect("rows exist"));
+    if compared {
+        s.push_str(&format!(
+            "Δ: minus the first sweep point ({}), paired on the same test samples and seeds; mean ± 95% interval over samples.\n\n",
+            point_label(first.expect("rows exist"))
+        ));
+    }
     let mut last: Option<&BTreeMap<String, Value>> = None;
     for r in rows {
         if last != Some(&r.point) {
             if !r.point.is_empty() {
                 s.push_str(&format!("\n### {}\n\n", point_label(&r.point)));
             }
-            s.push_str("| Method | NLL | Hausdorff distance | ADE | FDE | seeds |\n|---|---|---|---|---|---|\n");
+            s.push_str("| Method | NLL | Hausdorff distance | ADE | FDE | seeds |");
+            s.push_str(if compared {
+                " ΔNLL | ΔHausdorff |\n|---|---|---|---|---|---|---|---|\n"
+            } else {
+                "\n|---|---|---|---|---|---|\n"
+            });
             last = Some(&r.point);
         }
         let nll = if r.infinite_nll > 0 {
@@ -113,7 +200,7 @@ pub fn markdown(title: &str, description: &str, rows: &[Row]) -> String {
             r.nll.display(3)
         };
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} |",
             r.method,
             nll,
             r.hausdorff.display(2),
@@ -121,17 +208,25 @@ pub fn markdown(title: &str, description: &str, rows: &[Row]) -> String {
             r.fde.display(2),
             r.seeds.len()
         ));
+        if compared {
+            match &r.vs_first {
+                Some(d) => s.push_str(&format!(" {} | {} |", d.nll.display(3), d.hausdorff.display(2))),
+                None => s.push_str(" — | — |"),
+            }
+        }
+        s.push('\n');
     }
     s
 }
 
 /// The table as CSV (one line per row; the sweep point as `key=value` pairs).
 pub fn csv(rows: &[Row]) -> String {
-    let mut s = String::from("point,method,seeds,nll_mean,nll_ci95,hausdorff_mean,hausdorff_ci95,ade_mean,ade_ci95,fde_mean,fde_ci95,interval_over_seeds,infinite_nll\n");
+    let mut s = String::from("point,method,seeds,nll_mean,nll_ci95,hausdorff_mean,hausdorff_ci95,ade_mean,ade_ci95,fde_mean,fde_ci95,interval_over_seeds,infinite_nll,dnll_mean,dnll_ci95,dhausdorff_mean,dhausdorff_ci95\n");
     for r in rows {
         let q = |m: &MeanCi| format!("{},{}", m.mean, m.ci95);
+        let d = r.vs_first.as_ref().map_or(",,,".into(), |d| format!("{},{}", q(&d.nll), q(&d.hausdorff)));
         s.push_str(&format!(
-            "\"{}\",\"{}\",{},{},{},{},{},{},{}\n",
+            "\"{}\",\"{}\",{},{},{},{},{},{},{},{}\n",
             point_label(&r.point).replace('"', "'"),
             r.method,
             r.seeds.len(),
@@ -140,7 +235,8 @@ pub fn csv(rows: &[Row]) -> String {
             q(&r.ade),
             q(&r.fde),
             r.interval_over_seeds,
-            r.infinite_nll
+            r.infinite_nll,
+            d
         ));
     }
     s
