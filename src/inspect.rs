@@ -45,6 +45,8 @@ pub struct LayerCheck {
     pub worst_error: f64,
     /// Largest analytic gradient among the checked elements.
     pub max_abs_grad: f64,
+    /// Elements whose first finite difference straddled a ReLU kink (checked at ε/100).
+    pub kinks: usize,
     /// Whether it is within tolerance.
     pub passed: bool,
 }
@@ -101,6 +103,7 @@ pub fn gradcheck(trainer: &mut Trainer, cfg: &GradcheckConfig) -> Result<(Vec<La
                 checked: entries.len(),
                 worst_error: worst,
                 max_abs_grad: entries.iter().map(|e| e.analytic.abs()).fold(0.0, f64::max),
+                kinks: entries.iter().filter(|e| e.kink).count(),
                 passed: worst <= cfg.tolerance,
             }
         })

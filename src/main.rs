@@ -373,23 +373,32 @@ fn run(cli: Cli) -> Result<()> {
                 fault: break_op.map(|op| Fault { op, factor: break_factor }),
             };
             let (layers, report) = gradcheck(&mut trainer, &gc)?;
-            outln!("{:<28} {:>7} {:>12} {:>12}  result", "parameter", "checked", "worst error", "max |grad|");
+            outln!(
+                "{:<28} {:>7} {:>12} {:>12} {:>6}  result",
+                "parameter",
+                "checked",
+                "worst error",
+                "max |grad|",
+                "kinks"
+            );
             for l in &layers {
                 outln!(
-                    "{:<28} {:>7} {:>12.3e} {:>12.3e}  {}",
+                    "{:<28} {:>7} {:>12.3e} {:>12.3e} {:>6}  {}",
                     l.name,
                     l.checked,
                     l.worst_error,
                     l.max_abs_grad,
+                    l.kinks,
                     if l.passed { "ok" } else { "FAILED" }
                 );
             }
             let failed = layers.iter().filter(|l| !l.passed).count();
             outln!(
-                "worst error {:.3e} over {} elements (tolerance {:.1e})",
+                "worst error {:.3e} over {} elements (tolerance {:.1e}); {} straddled a ReLU kink at ε = 1e-6 and passed at 1e-8",
                 report.worst(),
                 report.entries.len(),
-                tolerance
+                tolerance,
+                report.entries.iter().filter(|e| e.kink).count()
             );
             anyhow::ensure!(
                 failed == 0 && report.passed(),

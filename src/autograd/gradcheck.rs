@@ -5,6 +5,13 @@
 //! element. The error measure is `|g_analytic − g_numeric| / max(1, |g_analytic|, |g_numeric|)`
 //! (absolute for small gradients, relative for large ones). A check can fail: see the tests,
 //! which break a backward rule on purpose with [`Fault`] and watch the checker catch it.
+//!
+//! ReLU and max are not differentiable at their kinks, and a trained network has many
+//! pre-activations near zero: when a pre-activation lies within ε of its kink, the central
+//! difference straddles it and disagrees with the (one-sided) analytic gradient. An element
+//! that fails is therefore checked again with the step ε/100; if it passes then, it is
+//! reported as a kink (and the finer difference is the one recorded). A wrong backward rule
+//! fails at every step size, so it is still caught.
 
 use super::{Fault, Tape, Var};
 use crate::error::{Error, Result};
@@ -45,6 +52,8 @@ pub struct Entry {
     pub numeric: f64,
     /// Error measure.
     pub error: f64,
+    /// Whether the step ε straddled a kink (the element passed at ε/100).
+    pub kink: bool,
 }
 
 /// Result of a gradient check.
@@ -111,16 +120,26 @@ where
         let mut worst = 0.0f64;
         for idx in chosen {
             let x0 = input.data()[idx];
-            perturbed[i].data_mut()[idx] = x0 + opts.eps;
-            let plus = scalar_of(&eval(&perturbed)?);
-            perturbed[i].data_mut()[idx] = x0 - opts.eps;
-            let minus = scalar_of(&eval(&perturbed)?);
-            perturbed[i].data_mut()[idx] = x0;
-            let numeric = (plus - minus) / (2.0 * opts.eps);
+            let mut central = |eps: f64| -> Result<f64> {
+                perturbed[i].data_mut()[idx] = x0 + eps;
+                let plus = scalar_of(&eval(&perturbed)?);
+                perturbed[i].data_mut()[idx] = x0 - eps;
+                let minus = scalar_of(&eval(&perturbed)?);
+                perturbed[i].data_mut()[idx] = x0;
+                Ok((plus - minus) / (2.0 * eps))
+            };
             let a = analytic.data()[idx];
+            let mut numeric = central(opts.eps)?;
+            let mut kink = false;
+            if error_measure(a, numeric) > opts.tolerance {
+                let fine = central(opts.eps / 100.0)?;
+                if error_measure(a, fine) <= opts.tolerance {
+                    (numeric, kink) = (fine, true);
+                }
+            }
             let error = error_measure(a, numeric);
             worst = worst.max(error);
-            entries.push(Entry { input: i, index: idx, analytic: a, numeric, error });
+            entries.push(Entry { input: i, index: idx, analytic: a, numeric, error, kink });
         }
         worst_per_input.push(worst);
     }
@@ -235,5 +254,21 @@ mod tests {
         let bad = check(&[x], f, &opts).unwrap();
         assert!(!bad.passed(), "a 1% error in relu's backward went unnoticed");
         assert!(bad.worst() > 1e-4);
+    }
+
+    #[test]
+    fn a_kink_within_the_step_is_recognised_and_a_wrong_rule_there_still_fails() {
+        // ReLU at 3e-7: the step 1e-6 straddles the kink (central difference 0.65, not 1).
+        let x = Tensor::from_vec(&[1, 1, 1, 2], vec![3e-7, 0.5]).unwrap();
+        let f = |t: &mut Tape<f64>, v: &[Var]| {
+            let r = t.relu(v[0]);
+            Ok(t.sum(r))
+        };
+        let r = check(std::slice::from_ref(&x), f, &CheckOptions::default()).unwrap();
+        assert!(r.passed(), "{r:?}");
+        assert!(r.entries[0].kink && !r.entries[1].kink);
+        let opts = CheckOptions { fault: Some(Fault { op: "relu".into(), factor: 1.01 }), ..CheckOptions::default() };
+        let bad = check(&[x], f, &opts).unwrap();
+        assert!(!bad.passed() && bad.entries.iter().all(|e| !e.kink));
     }
 }
