@@ -102,6 +102,17 @@ pub struct StepTrace<'a> {
     pub source: &'a str,
 }
 
+/// The first `channels` planes of a batch's first sample (NCHW), as heatmaps.
+fn first_sample_planes(t: &Tensor<f32>, channels: usize, g: Grid) -> Vec<Image> {
+    t.data()
+        .chunks(g.len())
+        .take(channels)
+        .map(|plane| {
+            heatmap(&plane.iter().map(|&v| v as f64).collect::<Vec<_>>(), g.rows, g.cols, Scale::Auto).upscale(2)
+        })
+        .collect()
+}
+
 /// Writes the trace of one step into `dir`.
 pub fn write_step(dir: &Path, t: &StepTrace) -> Result<()> {
     let x = t.tape.value(t.input);
@@ -109,18 +120,7 @@ pub fn write_step(dir: &Path, t: &StepTrace) -> Result<()> {
     let g = Grid { rows, cols };
     let hw = g.len();
     // Input channels of the first sample.
-    let inputs: Vec<Image> = (0..c)
-        .map(|k| {
-            heatmap(
-                &x.data()[k * hw..(k + 1) * hw].iter().map(|&v| v as f64).collect::<Vec<_>>(),
-                rows,
-                cols,
-                Scale::Auto,
-            )
-            .upscale(2)
-        })
-        .collect();
-    Image::grid(&inputs, 5, 4).save_png(&dir.join("input_channels.png"))?;
+    Image::grid(&first_sample_planes(x, c, g), 5, 4).save_png(&dir.join("input_channels.png"))?;
     let channel = |k: usize| &x.data()[k * hw..(k + 1) * hw];
     let summary: Vec<serde_json::Value> = (0..c)
         .map(|k| {
@@ -162,19 +162,7 @@ pub fn write_step(dir: &Path, t: &StepTrace) -> Result<()> {
         )?;
     }
     let f = t.tape.value(t.features);
-    let fc = f.shape()[1];
-    let maps: Vec<Image> = (0..fc)
-        .map(|k| {
-            heatmap(
-                &f.data()[k * hw..(k + 1) * hw].iter().map(|&v| v as f64).collect::<Vec<_>>(),
-                rows,
-                cols,
-                Scale::Auto,
-            )
-            .upscale(2)
-        })
-        .collect();
-    Image::grid(&maps, 5, 4).save_png(&dir.join("stage_one_features.png"))?;
+    Image::grid(&first_sample_planes(f, f.shape()[1], g), 5, 4).save_png(&dir.join("stage_one_features.png"))?;
     let listing = t.tape.listing(Some(t.grads));
     let mut text = format!("# tape of step {}: {} nodes\n", t.step, listing.len());
     for n in &listing {

@@ -701,6 +701,20 @@ mod tests {
     /// non-square sizes, batch 1 and > 1, with and without padding (zero and reflection) and
     /// ReLU: forward, input, weight and bias gradients. Tiles are forced small so that a
     /// sample spans several of them.
+    /// The fast forward and both gradients (for an output gradient drawn with `seed`) agree
+    /// with the direct-loop oracle within `tol`.
+    fn assert_matches_oracle(x: &Tensor<f64>, wt: &Tensor<f64>, b: &Tensor<f64>, p: Conv2dParams, seed: u64, tol: f64) {
+        let y = forward(x, wt, Some(b), p).unwrap();
+        let y0 = naive_forward(x, wt, Some(b), p).unwrap();
+        assert!(y.max_abs_diff(&y0).unwrap() < tol, "forward {p:?} {:?}", x.shape());
+        let dy = random(y.shape(), seed);
+        let (dx, dw, db) = backward(x, wt, Some(b), &y, &dy, p, [true, true, true]).unwrap();
+        let [dx0, dw0, db0] = naive_backward(x, wt, &y, &dy, p).unwrap();
+        for (name, got, want) in [("dx", dx, dx0), ("dw", dw, dw0), ("db", db, db0)] {
+            assert!(got.unwrap().max_abs_diff(&want).unwrap() < tol, "{name} {p:?} {:?}", x.shape());
+        }
+    }
+
     #[test]
     fn fast_kernels_match_the_direct_loop_oracle() {
         let mut tested = 0;
@@ -719,15 +733,7 @@ mod tests {
                             let x = random(&[n, cin, h, w], seed);
                             let wt = random(&[cout, cin, kernel, kernel], seed + 1);
                             let b = random(&[cout], seed + 3);
-                            let y = forward(&x, &wt, Some(&b), p).unwrap();
-                            let y0 = naive_forward(&x, &wt, Some(&b), p).unwrap();
-                            assert!(y.max_abs_diff(&y0).unwrap() < 1e-12, "forward {p:?} {h}x{w}");
-                            let dy = random(y.shape(), seed + 2);
-                            let (dx, dw, db) = backward(&x, &wt, Some(&b), &y, &dy, p, [true, true, true]).unwrap();
-                            let [dx0, dw0, db0] = naive_backward(&x, &wt, &y, &dy, p).unwrap();
-                            assert!(dx.unwrap().max_abs_diff(&dx0).unwrap() < 1e-12, "dx {p:?}");
-                            assert!(dw.unwrap().max_abs_diff(&dw0).unwrap() < 1e-12, "dw {p:?}");
-                            assert!(db.unwrap().max_abs_diff(&db0).unwrap() < 1e-12, "db {p:?}");
+                            assert_matches_oracle(&x, &wt, &b, p, seed + 2, 1e-12);
                             tested += 1;
                         }
                     }
@@ -757,17 +763,7 @@ mod tests {
                     let wt = random(&[cout, cin, 3, 3], seed + 1);
                     let b = random(&[cout], seed + 3);
                     assert!(p.check(&x, &wt, Some(&b)).unwrap().shifted());
-                    let y = forward(&x, &wt, Some(&b), p).unwrap();
-                    assert!(
-                        y.max_abs_diff(&naive_forward(&x, &wt, Some(&b), p).unwrap()).unwrap() < 1e-11,
-                        "forward {p:?}"
-                    );
-                    let dy = random(y.shape(), seed + 2);
-                    let (dx, dw, db) = backward(&x, &wt, Some(&b), &y, &dy, p, [true, true, true]).unwrap();
-                    let [dx0, dw0, db0] = naive_backward(&x, &wt, &y, &dy, p).unwrap();
-                    assert!(dx.unwrap().max_abs_diff(&dx0).unwrap() < 1e-11, "dx {p:?}");
-                    assert!(dw.unwrap().max_abs_diff(&dw0).unwrap() < 1e-11, "dw {p:?}");
-                    assert!(db.unwrap().max_abs_diff(&db0).unwrap() < 1e-11, "db {p:?}");
+                    assert_matches_oracle(&x, &wt, &b, p, seed + 2, 1e-11);
                     tested += 1;
                 }
             }
