@@ -19,6 +19,7 @@ pub mod irl;
 pub mod mdp;
 pub mod metrics;
 pub mod rng;
+pub mod simd;
 pub mod tensor;
 pub mod trace;
 pub mod train;

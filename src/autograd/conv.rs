@@ -7,18 +7,13 @@
 //! layer; the unfused primitives (pad, add_channel, relu) exist on the tape as well and are
 //! gradient-checked against this kernel.
 //!
-//! Each sample is turned into GEMMs in one of two ways, over tiles sized to stay in cache:
+//! Each sample is turned into GEMMs in one of two ways:
 //!
-//! * **shifted GEMMs** (wide inputs, `Cin ≥ 16`, `k > 1`): the input is padded once into planes
-//!   of width `Wp = W + 2p`. Flattened, output position `q = oy·Wp + ox` reads input
-//!   `q + d·(ky·Wp + kx)` for tap `(ky, kx)`, so each tap is one GEMM
-//!   `y_ext (Cout × T) += W_tap (Cout × Cin) · x_pad[:, q + off]` over a contiguous range of
-//!   `q`, with the `Wp − Wo` columns past each output row computed and discarded. Backward:
-//!   `dW_tap += g_ext · x_pad[:, q + off]ᵀ` and `dx_pad[:, q + off] += W_tapᵀ · g_ext` with the
-//!   extra columns of `g_ext` set to zero, then the padding is folded back into `dx`. No
-//!   `K × HoWo` lowered matrix is ever written (the im2col copy and col2im scatter were a third
-//!   of a training step);
-//! * **im2col** (narrow inputs such as the 5 environment channels):
+//! * **Winograd F(2×2, 3×3)** (3×3 kernels on wide inputs, `Cin ≥ 16`: the dilated layers of
+//!   stage one): 16 GEMMs over transformed tiles, 2.25× fewer multiply-adds than the direct
+//!   sum; see [`super::winograd`];
+//! * **im2col** (every other kernel, and narrow inputs such as the 5 environment channels),
+//!   over tiles sized to stay in cache:
 //!   `y_tile = W (Cout × K) · col_tile (K × T)`, `K = Cin·k·k`, with
 //!   `col[(ci, ky, kx), (oy, ox)] = pad(x)[ci, oy + d·ky, ox + d·kx]`; backward
 //!   `dW += g_tile · col_tileᵀ` and `dcol = Wᵀ · g_tile` scattered back (col2im) into `dx`.
@@ -31,6 +26,7 @@
 //! are tested against is at the end of the module.
 
 use super::pad::{self, PadMode};
+use super::winograd::Plan;
 use crate::error::{Error, Result};
 use crate::gemm::{gemm, gemm_strided, Trans};
 use crate::tensor::{Float, Tensor};
@@ -103,38 +99,21 @@ impl Conv2dParams {
 /// Sizes of one convolution.
 #[derive(Clone, Copy, Debug)]
 pub struct Geometry {
-    n: usize,
-    cin: usize,
-    h: usize,
-    w: usize,
-    cout: usize,
-    ho: usize,
-    wo: usize,
-    p: Conv2dParams,
+    pub(super) n: usize,
+    pub(super) cin: usize,
+    pub(super) h: usize,
+    pub(super) w: usize,
+    pub(super) cout: usize,
+    pub(super) ho: usize,
+    pub(super) wo: usize,
+    pub(super) p: Conv2dParams,
 }
 
 /// Lowered-tile budget in elements (~1 MiB of f32), which keeps a tile in L2.
 const TILE_ELEMS: usize = 1 << 18;
 
-/// Columns of an extended-output tile on the shifted-GEMM path.
-const SHIFTED_TILE: usize = 1024;
-
-/// Narrowest input that takes the shifted-GEMM path (its GEMMs have inner dimension `Cin`).
-const SHIFTED_MIN_CIN: usize = 16;
-
-/// Weights regrouped by tap: `[k·k][Cout][Cin]`.
-fn weights_by_tap<T: Float>(w: &Tensor<T>, g: &Geometry) -> Vec<T> {
-    let kk = g.p.kernel * g.p.kernel;
-    let mut out = vec![T::ZERO; kk * g.cout * g.cin];
-    for co in 0..g.cout {
-        for ci in 0..g.cin {
-            for t in 0..kk {
-                out[(t * g.cout + co) * g.cin + ci] = w.data()[(co * g.cin + ci) * kk + t];
-            }
-        }
-    }
-    out
-}
+/// Narrowest input that takes the Winograd path (its GEMMs have inner dimension `Cin`).
+const WINOGRAD_MIN_CIN: usize = 16;
 
 /// Bias and activation on a tile of outputs.
 fn epilogue<T: Float>(v: &mut [T], bias: T, relu: bool) {
@@ -155,76 +134,9 @@ impl Geometry {
         self.p.kernel == 1 && self.p.pad == 0
     }
 
-    /// Whether the shifted-GEMM path applies (see the module documentation).
-    fn shifted(&self) -> bool {
-        self.p.kernel > 1 && self.cin >= SHIFTED_MIN_CIN
-    }
-
-    /// Padded plane size `(Hp, Wp)`.
-    fn padded_dims(&self) -> (usize, usize) {
-        (self.h + 2 * self.p.pad, self.w + 2 * self.p.pad)
-    }
-
-    /// Flat offset of each tap in a padded plane, and the slack needed after the last plane
-    /// (reads of the discarded columns run past a plane's end by at most `d·(k − 1)`).
-    fn taps(&self) -> (Vec<usize>, usize) {
-        let (_, wp) = self.padded_dims();
-        let (k, d) = (self.p.kernel, self.p.dilation);
-        let offs = (0..k * k).map(|t| d * ((t / k) * wp + t % k)).collect();
-        (offs, d * (k - 1))
-    }
-
-    /// The padded input planes of one sample, flat, with trailing slack.
-    fn pad_planes<T: Float>(&self, x: &[T]) -> Vec<T> {
-        let (hp, wp) = self.padded_dims();
-        let (_, slack) = self.taps();
-        let mut out = vec![T::ZERO; self.cin * hp * wp + slack];
-        for ci in 0..self.cin {
-            let src = &x[ci * self.h * self.w..(ci + 1) * self.h * self.w];
-            let dst = &mut out[ci * hp * wp..(ci + 1) * hp * wp];
-            for py in 0..hp {
-                let Some(sy) = pad::source(py, self.p.pad, self.h, self.p.pad_mode) else { continue };
-                let row = &src[sy * self.w..(sy + 1) * self.w];
-                let drow = &mut dst[py * wp..(py + 1) * wp];
-                drow[self.p.pad..self.p.pad + self.w].copy_from_slice(row);
-                for px in (0..self.p.pad).chain(self.p.pad + self.w..wp) {
-                    drow[px] = pad::source(px, self.p.pad, self.w, self.p.pad_mode).map_or(T::ZERO, |sx| row[sx]);
-                }
-            }
-        }
-        out
-    }
-
-    /// Adds the gradient of padded planes back into one sample's input gradient.
-    fn fold_planes<T: Float>(&self, dxp: &[T], dx: &mut [T]) {
-        let (hp, wp) = self.padded_dims();
-        for ci in 0..self.cin {
-            let src = &dxp[ci * hp * wp..(ci + 1) * hp * wp];
-            let dst = &mut dx[ci * self.h * self.w..(ci + 1) * self.h * self.w];
-            for py in 0..hp {
-                let Some(sy) = pad::source(py, self.p.pad, self.h, self.p.pad_mode) else { continue };
-                let grow = &src[py * wp..(py + 1) * wp];
-                let row = &mut dst[sy * self.w..(sy + 1) * self.w];
-                for (a, &b) in row.iter_mut().zip(&grow[self.p.pad..self.p.pad + self.w]) {
-                    *a += b;
-                }
-                for px in (0..self.p.pad).chain(self.p.pad + self.w..wp) {
-                    if let Some(sx) = pad::source(px, self.p.pad, self.w, self.p.pad_mode) {
-                        row[sx] += grow[px];
-                    }
-                }
-            }
-        }
-    }
-
-    /// The segments of the extended range `q0..q1` (`q = oy·Wp + ox`) that are real outputs:
-    /// `(offset in the tile, offset in the output plane, length)`.
-    fn valid_segments(&self, q0: usize, q1: usize) -> impl Iterator<Item = (usize, usize, usize)> + '_ {
-        let (_, wp) = self.padded_dims();
-        (q0 / wp..q1.div_ceil(wp)).filter_map(move |oy| {
-            let (start, end) = (q0.max(oy * wp), q1.min(oy * wp + self.wo));
-            (start < end).then(|| (start - q0, oy * self.wo + start - oy * wp, end - start))
-        })
+    /// Whether the Winograd path applies (see the module documentation).
+    fn winograd(&self) -> bool {
+        self.p.kernel == 3 && self.cin >= WINOGRAD_MIN_CIN
     }
 
     /// Output rows per tile.
@@ -307,7 +219,7 @@ impl Geometry {
 
 /// Sum with eight independent accumulators, so that it vectorises (a fixed order: the result
 /// does not depend on the thread count).
-fn lane_sum<T: Float>(v: &[T]) -> T {
+pub(super) fn lane_sum<T: Float>(v: &[T]) -> T {
     let mut acc = [T::ZERO; 8];
     let chunks = v.chunks_exact(8);
     let rest = chunks.remainder();
@@ -319,176 +231,63 @@ fn lane_sum<T: Float>(v: &[T]) -> T {
     acc.iter().copied().sum::<T>() + rest.iter().copied().sum::<T>()
 }
 
-/// One sample's forward pass by shifted GEMMs.
-fn shifted_forward<T: Float>(g: &Geometry, xs: &[T], taps: &[T], b: Option<&Tensor<T>>, y: &mut [T]) {
-    let (hp, wp) = g.padded_dims();
-    let (offs, _) = g.taps();
-    let xp = g.pad_planes(xs);
-    let (n_ext, hw_out) = (g.ho * wp, g.ho * g.wo);
-    let mut c = vec![T::ZERO; g.cout * SHIFTED_TILE];
-    let mut q0 = 0;
-    while q0 < n_ext {
-        let tn = SHIFTED_TILE.min(n_ext - q0);
-        for (t, &off) in offs.iter().enumerate() {
-            let wt = &taps[t * g.cout * g.cin..(t + 1) * g.cout * g.cin];
-            gemm_strided(
-                &mut c,
-                tn,
-                wt,
-                g.cin,
-                Trans::No,
-                &xp[q0 + off..],
-                hp * wp,
-                Trans::No,
-                [g.cout, g.cin, tn],
-                t > 0,
-            );
-        }
-        for co in 0..g.cout {
-            let bias = b.map_or(T::ZERO, |b| b.data()[co]);
-            for (src, dst, len) in g.valid_segments(q0, q0 + tn) {
-                let out = &mut y[co * hw_out + dst..][..len];
-                out.copy_from_slice(&c[co * tn + src..][..len]);
-                epilogue(out, bias, g.p.relu);
-            }
-        }
-        q0 += tn;
-    }
-}
-
-/// One sample's backward pass by shifted GEMMs: accumulates `dW` (standard layout) and `db`,
-/// and writes `dx` when asked. The masked gradient is laid out in the extended frame with
-/// `off_max` zeros in front, so that `dx_pad[:, q] = Σ_tap W_tapᵀ · g_ext[:, q − off]` is again a
-/// sum of GEMMs over contiguous column ranges, tile by tile into a contiguous scratch.
-#[allow(clippy::too_many_arguments)]
-fn shifted_backward<T: Float>(
-    g: &Geometry,
-    xs: &[T],
-    taps: &[T],
-    ys: &[T],
-    gs: &[T],
-    dws: &mut [T],
-    dbs: &mut [T],
-    dxs: Option<&mut [T]>,
-    need_dw: bool,
-) {
-    let (hp, wp) = g.padded_dims();
-    let (offs, _) = g.taps();
-    let off_max = *offs.last().expect("at least one tap");
-    let plane = hp * wp;
-    let (n_ext, hw_out, kk) = (g.ho * wp, g.ho * g.wo, g.p.kernel * g.p.kernel);
-    // g_ext[co, q] at gbuf[co · len + off_max + q]; zero outside the real outputs.
-    let len = off_max + plane;
-    let mut gbuf = vec![T::ZERO; g.cout * len];
-    for co in 0..g.cout {
-        let row = &mut gbuf[co * len + off_max..(co + 1) * len];
-        for (src, dst, n) in g.valid_segments(0, n_ext) {
-            let (gv, yv) = (&gs[co * hw_out + dst..][..n], &ys[co * hw_out + dst..][..n]);
-            let out = &mut row[src..src + n];
-            if g.p.relu {
-                for ((o, &a), &yy) in out.iter_mut().zip(gv).zip(yv) {
-                    *o = if yy <= T::ZERO { T::ZERO } else { a };
-                }
-            } else {
-                out.copy_from_slice(gv);
-            }
-        }
-        dbs[co] += lane_sum(row);
-    }
-    if need_dw {
-        let xp = g.pad_planes(xs);
-        let mut dw_taps = vec![T::ZERO; kk * g.cout * g.cin];
-        let mut q0 = 0;
-        while q0 < n_ext {
-            let tn = SHIFTED_TILE.min(n_ext - q0);
-            for (t, &off) in offs.iter().enumerate() {
-                let dwt = &mut dw_taps[t * g.cout * g.cin..(t + 1) * g.cout * g.cin];
-                let gm = &gbuf[off_max + q0..];
-                gemm_strided(
-                    dwt,
-                    g.cin,
-                    gm,
-                    len,
-                    Trans::No,
-                    &xp[q0 + off..],
-                    plane,
-                    Trans::Yes,
-                    [g.cout, tn, g.cin],
-                    q0 > 0,
-                );
-            }
-            q0 += tn;
-        }
-        for co in 0..g.cout {
-            for ci in 0..g.cin {
-                for t in 0..kk {
-                    dws[(co * g.cin + ci) * kk + t] = dw_taps[(t * g.cout + co) * g.cin + ci];
-                }
-            }
-        }
-    }
-    if let Some(dx) = dxs {
-        let mut dxp = vec![T::ZERO; g.cin * plane];
-        let mut c = vec![T::ZERO; g.cin * SHIFTED_TILE];
-        let mut p0 = 0;
-        while p0 < plane {
-            let tn = SHIFTED_TILE.min(plane - p0);
-            for (t, &off) in offs.iter().enumerate() {
-                let wt = &taps[t * g.cout * g.cin..(t + 1) * g.cout * g.cin];
-                let gm = &gbuf[off_max + p0 - off..];
-                gemm_strided(&mut c, tn, wt, g.cin, Trans::Yes, gm, len, Trans::No, [g.cin, g.cout, tn], t > 0);
-            }
-            for ci in 0..g.cin {
-                dxp[ci * plane + p0..ci * plane + p0 + tn].copy_from_slice(&c[ci * tn..(ci + 1) * tn]);
-            }
-            p0 += tn;
-        }
-        g.fold_planes(&dxp, dx);
-    }
-}
-
 /// Forward pass. `b` is the optional bias.
 pub fn forward<T: Float>(x: &Tensor<T>, w: &Tensor<T>, b: Option<&Tensor<T>>, p: Conv2dParams) -> Result<Tensor<T>> {
     let g = p.check(x, w, b)?;
     let (in_len, hw_out) = (g.cin * g.h * g.w, g.ho * g.wo);
     let mut out = vec![T::ZERO; g.n * g.cout * hw_out];
     let tile = g.tile_rows();
-    let taps = if g.shifted() { weights_by_tap(w, &g) } else { Vec::new() };
-    out.par_chunks_mut(g.cout * hw_out).zip(x.data().par_chunks(in_len)).for_each(|(y, xs)| {
-        if g.shifted() {
-            shifted_forward(&g, xs, &taps, b, y);
-            return;
-        }
-        let mut col = if g.direct() { Vec::new() } else { vec![T::ZERO; g.k() * tile * g.wo] };
-        let mut oy0 = 0;
-        while oy0 < g.ho {
-            let rows = tile.min(g.ho - oy0);
-            let t = rows * g.wo;
-            let y_tile = &mut y[oy0 * g.wo..];
-            if g.direct() {
-                gemm_strided(
-                    y_tile,
-                    hw_out,
-                    w.data(),
-                    g.k(),
-                    Trans::No,
-                    &xs[oy0 * g.wo..],
-                    hw_out,
-                    Trans::No,
-                    [g.cout, g.k(), t],
-                    false,
-                );
-            } else {
-                g.im2col(xs, &mut col, oy0, rows);
-                gemm_strided(y_tile, hw_out, w.data(), g.k(), Trans::No, &col, t, Trans::No, [g.cout, g.k(), t], false);
+    let plan = g.winograd().then(|| Plan::new(&g, w));
+    let samples = out.par_chunks_mut(g.cout * hw_out).zip(x.data().par_chunks(in_len));
+    samples.for_each_init(
+        || plan.as_ref().map(Plan::scratch),
+        |scratch, (y, xs)| {
+            if let (Some(plan), Some(scratch)) = (&plan, scratch) {
+                plan.forward(scratch, xs, b, y);
+                return;
             }
-            for co in 0..g.cout {
-                let bias = b.map_or(T::ZERO, |b| b.data()[co]);
-                epilogue(&mut y[co * hw_out + oy0 * g.wo..][..t], bias, p.relu);
+            let mut col = if g.direct() { Vec::new() } else { vec![T::ZERO; g.k() * tile * g.wo] };
+            let mut oy0 = 0;
+            while oy0 < g.ho {
+                let rows = tile.min(g.ho - oy0);
+                let t = rows * g.wo;
+                let y_tile = &mut y[oy0 * g.wo..];
+                if g.direct() {
+                    gemm_strided(
+                        y_tile,
+                        hw_out,
+                        w.data(),
+                        g.k(),
+                        Trans::No,
+                        &xs[oy0 * g.wo..],
+                        hw_out,
+                        Trans::No,
+                        [g.cout, g.k(), t],
+                        false,
+                    );
+                } else {
+                    g.im2col(xs, &mut col, oy0, rows);
+                    gemm_strided(
+                        y_tile,
+                        hw_out,
+                        w.data(),
+                        g.k(),
+                        Trans::No,
+                        &col,
+                        t,
+                        Trans::No,
+                        [g.cout, g.k(), t],
+                        false,
+                    );
+                }
+                for co in 0..g.cout {
+                    let bias = b.map_or(T::ZERO, |b| b.data()[co]);
+                    epilogue(&mut y[co * hw_out + oy0 * g.wo..][..t], bias, p.relu);
+                }
+                oy0 += rows;
             }
-            oy0 += rows;
-        }
-    });
+        },
+    );
     Tensor::from_vec(&[g.n, g.cout, g.ho, g.wo], out)
 }
 
@@ -517,83 +316,86 @@ pub fn backward<T: Float>(
     let mut partial = vec![T::ZERO; g.n * part];
     let dx_chunks: Vec<&mut [T]> = if need_dx { dx.chunks_mut(in_len).collect() } else { Vec::new() };
     let mut dx_iter = dx_chunks.into_iter();
-    let taps = if g.shifted() { weights_by_tap(w, &g) } else { Vec::new() };
+    let plan = g.winograd().then(|| Plan::new(&g, w));
     let jobs: Vec<(usize, Option<&mut [T]>, &mut [T])> =
         partial.chunks_mut(part).enumerate().map(|(s, pw)| (s, dx_iter.next(), pw)).collect();
-    jobs.into_par_iter().for_each(|(s, mut dxs, pw)| {
-        let xs = &x.data()[s * in_len..(s + 1) * in_len];
-        let ys = &y.data()[s * g.cout * hw_out..(s + 1) * g.cout * hw_out];
-        let gs = &dy.data()[s * g.cout * hw_out..(s + 1) * g.cout * hw_out];
-        let (dws, dbs) = pw.split_at_mut(g.cout * k);
-        if g.shifted() {
-            shifted_backward(&g, xs, &taps, ys, gs, dws, dbs, dxs, need_dw);
-            return;
-        }
-        let mut gm = vec![T::ZERO; g.cout * tile * g.wo];
-        let mut col = vec![T::ZERO; if g.direct() { 0 } else { k * tile * g.wo }];
-        let mut first = true;
-        let mut oy0 = 0;
-        while oy0 < g.ho {
-            let rows = tile.min(g.ho - oy0);
-            let t = rows * g.wo;
-            // The masked output gradient of this tile, contiguous.
-            for co in 0..g.cout {
-                let (src, out) = (&gs[co * hw_out + oy0 * g.wo..][..t], &ys[co * hw_out + oy0 * g.wo..][..t]);
-                let dst = &mut gm[co * t..(co + 1) * t];
-                if p.relu {
-                    for ((d, &gv), &yv) in dst.iter_mut().zip(src).zip(out) {
-                        *d = if yv <= T::ZERO { T::ZERO } else { gv };
+    jobs.into_par_iter().for_each_init(
+        || plan.as_ref().map(Plan::scratch),
+        |scratch, (s, mut dxs, pw)| {
+            let xs = &x.data()[s * in_len..(s + 1) * in_len];
+            let ys = &y.data()[s * g.cout * hw_out..(s + 1) * g.cout * hw_out];
+            let gs = &dy.data()[s * g.cout * hw_out..(s + 1) * g.cout * hw_out];
+            let (dws, dbs) = pw.split_at_mut(g.cout * k);
+            if let (Some(plan), Some(scratch)) = (&plan, scratch) {
+                plan.backward(scratch, xs, ys, gs, dws, dbs, dxs, need_dw);
+                return;
+            }
+            let mut gm = vec![T::ZERO; g.cout * tile * g.wo];
+            let mut col = vec![T::ZERO; if g.direct() { 0 } else { k * tile * g.wo }];
+            let mut first = true;
+            let mut oy0 = 0;
+            while oy0 < g.ho {
+                let rows = tile.min(g.ho - oy0);
+                let t = rows * g.wo;
+                // The masked output gradient of this tile, contiguous.
+                for co in 0..g.cout {
+                    let (src, out) = (&gs[co * hw_out + oy0 * g.wo..][..t], &ys[co * hw_out + oy0 * g.wo..][..t]);
+                    let dst = &mut gm[co * t..(co + 1) * t];
+                    if p.relu {
+                        for ((d, &gv), &yv) in dst.iter_mut().zip(src).zip(out) {
+                            *d = if yv <= T::ZERO { T::ZERO } else { gv };
+                        }
+                    } else {
+                        dst.copy_from_slice(src);
+                    }
+                    dbs[co] += lane_sum(dst);
+                }
+                let gm = &gm[..g.cout * t];
+                if g.direct() {
+                    if need_dw {
+                        gemm_strided(
+                            dws,
+                            k,
+                            gm,
+                            t,
+                            Trans::No,
+                            &xs[oy0 * g.wo..],
+                            hw_out,
+                            Trans::Yes,
+                            [g.cout, t, k],
+                            !first,
+                        );
+                    }
+                    if let Some(dxs) = dxs.as_deref_mut() {
+                        gemm_strided(
+                            &mut dxs[oy0 * g.wo..],
+                            hw_out,
+                            w.data(),
+                            k,
+                            Trans::Yes,
+                            gm,
+                            t,
+                            Trans::No,
+                            [k, g.cout, t],
+                            false,
+                        );
                     }
                 } else {
-                    dst.copy_from_slice(src);
+                    let col = &mut col[..k * t];
+                    if need_dw {
+                        g.im2col(xs, col, oy0, rows);
+                        gemm(dws, gm, Trans::No, col, Trans::Yes, g.cout, t, k, !first);
+                    }
+                    if let Some(dxs) = dxs.as_deref_mut() {
+                        gemm(col, w.data(), Trans::Yes, gm, Trans::No, k, g.cout, t, false);
+                        g.col2im(col, dxs, oy0, rows);
+                    }
                 }
-                dbs[co] += lane_sum(dst);
+                first = false;
+                oy0 += rows;
             }
-            let gm = &gm[..g.cout * t];
-            if g.direct() {
-                if need_dw {
-                    gemm_strided(
-                        dws,
-                        k,
-                        gm,
-                        t,
-                        Trans::No,
-                        &xs[oy0 * g.wo..],
-                        hw_out,
-                        Trans::Yes,
-                        [g.cout, t, k],
-                        !first,
-                    );
-                }
-                if let Some(dxs) = dxs.as_deref_mut() {
-                    gemm_strided(
-                        &mut dxs[oy0 * g.wo..],
-                        hw_out,
-                        w.data(),
-                        k,
-                        Trans::Yes,
-                        gm,
-                        t,
-                        Trans::No,
-                        [k, g.cout, t],
-                        false,
-                    );
-                }
-            } else {
-                let col = &mut col[..k * t];
-                if need_dw {
-                    g.im2col(xs, col, oy0, rows);
-                    gemm(dws, gm, Trans::No, col, Trans::Yes, g.cout, t, k, !first);
-                }
-                if let Some(dxs) = dxs.as_deref_mut() {
-                    gemm(col, w.data(), Trans::Yes, gm, Trans::No, k, g.cout, t, false);
-                    g.col2im(col, dxs, oy0, rows);
-                }
-            }
-            first = false;
-            oy0 += rows;
-        }
-    });
+        },
+    );
     let mut dw = vec![T::ZERO; g.cout * k];
     let mut db = vec![T::ZERO; g.cout];
     for pw in partial.chunks(part) {
@@ -697,10 +499,6 @@ mod tests {
         Tensor::from_vec(shape, (0..n).map(|_| rng.random::<f64>() * 2.0 - 1.0).collect()).unwrap()
     }
 
-    /// The fast kernels against the oracle across dilation {1, 2, 5}, kernel {1, 3}, odd and
-    /// non-square sizes, batch 1 and > 1, with and without padding (zero and reflection) and
-    /// ReLU: forward, input, weight and bias gradients. Tiles are forced small so that a
-    /// sample spans several of them.
     /// The fast forward and both gradients (for an output gradient drawn with `seed`) agree
     /// with the direct-loop oracle within `tol`.
     fn assert_matches_oracle(x: &Tensor<f64>, wt: &Tensor<f64>, b: &Tensor<f64>, p: Conv2dParams, seed: u64, tol: f64) {
@@ -715,6 +513,9 @@ mod tests {
         }
     }
 
+    /// The fast kernels against the oracle across dilation {1, 2, 5}, kernel {1, 3}, odd and
+    /// non-square sizes, batch 1 and > 1, with and without padding (zero and reflection) and
+    /// ReLU: forward, input, weight and bias gradients.
     #[test]
     fn fast_kernels_match_the_direct_loop_oracle() {
         let mut tested = 0;
@@ -743,10 +544,11 @@ mod tests {
         assert!(tested >= 90, "the sweep resulted in only {tested} configurations");
     }
 
-    /// The shifted-GEMM path (wide inputs) against the oracle, including inputs large enough to
-    /// span several extended-output tiles.
+    /// The Winograd path (3×3 on wide inputs) against the oracle: output sizes that are and
+    /// are not multiples of `2d`, inputs spanning several blocks of tile rows; and a wide 5×5
+    /// kernel, which takes im2col.
     #[test]
-    fn shifted_gemm_path_matches_the_oracle() {
+    fn winograd_path_matches_the_oracle() {
         let mut tested = 0;
         for &dilation in &[1usize, 2, 5] {
             for &(h, w, n) in &[(11usize, 13usize, 2usize), (37, 30, 1)] {
@@ -757,29 +559,37 @@ mod tests {
                     if p.out_len(h).is_none() || p.out_len(w).is_none() {
                         continue;
                     }
-                    let (cin, cout) = (SHIFTED_MIN_CIN + 1, 5);
+                    let (cin, cout) = (WINOGRAD_MIN_CIN + 1, 5);
                     let seed = (dilation * 100 + h + pad) as u64;
                     let x = random(&[n, cin, h, w], seed);
                     let wt = random(&[cout, cin, 3, 3], seed + 1);
                     let b = random(&[cout], seed + 3);
-                    assert!(p.check(&x, &wt, Some(&b)).unwrap().shifted());
+                    assert!(p.check(&x, &wt, Some(&b)).unwrap().winograd());
                     assert_matches_oracle(&x, &wt, &b, p, seed + 2, 1e-11);
                     tested += 1;
                 }
             }
         }
         assert!(tested >= 15, "only {tested} configurations");
+        let p = Conv2dParams { kernel: 5, dilation: 2, pad: 4, pad_mode: PadMode::Reflect, relu: true };
+        let (x, wt, b) = (random(&[2, 17, 12, 9], 1), random(&[3, 17, 5, 5], 2), random(&[3], 3));
+        assert!(!p.check(&x, &wt, Some(&b)).unwrap().winograd());
+        assert_matches_oracle(&x, &wt, &b, p, 4, 1e-11);
     }
 
     #[test]
-    fn tiles_cover_the_paper_layers() {
-        // The paper's 3×3, 64-channel layer on 80 × 80 splits into several row tiles.
-        let x = Tensor::<f32>::zeros(&[1, 64, 80, 80]);
-        let w = Tensor::<f32>::zeros(&[64, 64, 3, 3]);
-        let p = Conv2dParams { kernel: 3, dilation: 5, pad: 5, pad_mode: PadMode::Reflect, relu: true };
-        let g = p.check(&x, &w, None).unwrap();
-        assert!(g.tile_rows() < 80 && g.tile_rows() >= 4, "{}", g.tile_rows());
-        assert_eq!((g.ho, g.wo), (80, 80));
+    fn the_paper_layers_take_the_intended_paths() {
+        let p = |d: usize| Conv2dParams { kernel: 3, dilation: d, pad: d, pad_mode: PadMode::Reflect, relu: true };
+        // The 5-channel first layer: im2col, over several row tiles of an 80 × 80 sample.
+        let (x, w) = (Tensor::<f32>::zeros(&[1, 5, 80, 80]), Tensor::<f32>::zeros(&[64, 5, 3, 3]));
+        let g = p(1).check(&x, &w, None).unwrap();
+        assert!(!g.winograd() && g.tile_rows() < 80 && g.tile_rows() >= 4, "{}", g.tile_rows());
+        // The 64-channel dilated layers: Winograd.
+        let (x, w) = (Tensor::<f32>::zeros(&[1, 64, 80, 80]), Tensor::<f32>::zeros(&[64, 64, 3, 3]));
+        for d in [1, 2, 5] {
+            let g = p(d).check(&x, &w, None).unwrap();
+            assert!(g.winograd() && (g.ho, g.wo) == (80, 80));
+        }
     }
 
     #[test]

@@ -18,6 +18,7 @@
 pub mod conv;
 pub mod gradcheck;
 pub mod pad;
+pub mod winograd;
 
 use crate::error::{Error, Result};
 use crate::tensor::{Float, Tensor};

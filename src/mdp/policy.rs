@@ -17,9 +17,10 @@
 //! default, as the code), or annealed linearly or geometrically from `start` to `end`.
 
 use super::grid::{Grid, N_ACTIONS};
-use super::simd::{exp, fmax, ln, simd_dispatch};
+use super::simd::{exp, fmax, ln};
 use super::value::Backup;
 use crate::error::{Error, Result};
+use crate::simd::simd_dispatch;
 use serde::{Deserialize, Serialize};
 
 /// A policy over the four actions for every state, stored per action (structure of arrays).

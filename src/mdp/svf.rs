@@ -18,8 +18,8 @@ pub const FLUSH: f32 = 1e-30;
 
 use super::grid::{Cell, Grid};
 use super::policy::Policy;
-use super::simd::simd_dispatch;
 use crate::error::{Error, Result};
+use crate::simd::simd_dispatch;
 
 /// Expected visitation counts of `policy` from `start` over `horizon` time steps.
 pub fn expected_svf(policy: &Policy, start: Cell, horizon: usize) -> Result<Vec<f64>> {

@@ -17,8 +17,9 @@
 //! `max_iterations` sweeps; the result says which.
 
 use super::grid::Grid;
-use super::simd::{exp, fmax, max_abs_diff, simd_dispatch};
+use super::simd::{exp, fmax, max_abs_diff};
 use crate::error::{Error, Result};
+use crate::simd::simd_dispatch;
 use serde::{Deserialize, Serialize};
 
 /// The Bellman backup.
