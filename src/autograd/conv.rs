@@ -110,7 +110,7 @@ pub struct Geometry {
 }
 
 /// Lowered-tile budget in elements (~1 MiB of f32), which keeps a tile in L2.
-const TILE_ELEMS: usize = 1 << 18;
+const TILE_ELEMS: usize = 1 << 16;
 
 /// Narrowest input that takes the Winograd path (its GEMMs have inner dimension `Cin`).
 const WINOGRAD_MIN_CIN: usize = 16;
