@@ -50,7 +50,13 @@ impl Policy {
                 ));
             }
         }
-        let prob = normalise(&mut logit);
+        let n = grid.len();
+        let mut prob: [Vec<f32>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; n]);
+        {
+            let [p0, p1, p2, p3] = &mut prob;
+            let [l0, l1, l2, l3] = &mut logit;
+            normalise([l0, l1, l2, l3], [p0, p1, p2, p3]);
+        }
         let log_prob = logit;
         if log_prob[0].iter().fold(false, |bad, v| bad | v.is_nan()) {
             let s = log_prob[0].iter().position(|v| v.is_nan()).expect("found above");
@@ -94,66 +100,70 @@ impl Policy {
             Backup::Authors => reward.iter().zip(value).map(|(r, v)| beta * (r + discount * v)).collect(),
             Backup::Soft => value.iter().map(|v| beta * discount * v).collect(),
         };
-        Self::from_logits(grid, shifted(grid, &next_term))
+        if let Some(s) = next_term.iter().position(|v| !v.is_finite()) {
+            return Err(Error::invalid(
+                "policy",
+                format!("β·Q is {} at cell {:?} (reward or value not finite)", next_term[s], grid.cell(s)),
+            ));
+        }
+        // Row by row: the four shifted rows of β·Q are the logits, normalised in place.
+        let (n, c) = (grid.len(), grid.cols);
+        let mut log_prob: [Vec<f64>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; n]);
+        let mut prob: [Vec<f32>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; n]);
+        for x in 0..grid.rows {
+            let row = &next_term[x * c..(x + 1) * c];
+            let above = if x + 1 < grid.rows { &next_term[(x + 1) * c..(x + 2) * c] } else { row };
+            let below = if x > 0 { &next_term[(x - 1) * c..x * c] } else { row };
+            let [l0, l1, l2, l3] = &mut log_prob;
+            let (right, up, left, down) = (
+                &mut l0[x * c..(x + 1) * c],
+                &mut l1[x * c..(x + 1) * c],
+                &mut l2[x * c..(x + 1) * c],
+                &mut l3[x * c..(x + 1) * c],
+            );
+            right[..c - 1].copy_from_slice(&row[1..]);
+            right[c - 1] = row[c - 1];
+            left[1..].copy_from_slice(&row[..c - 1]);
+            left[0] = row[0];
+            up.copy_from_slice(above);
+            down.copy_from_slice(below);
+            let [p0, p1, p2, p3] = &mut prob;
+            let at = x * c..(x + 1) * c;
+            normalise(
+                [right, up, left, down],
+                [&mut p0[at.clone()], &mut p1[at.clone()], &mut p2[at.clone()], &mut p3[at]],
+            );
+        }
+        Ok(Policy { grid, prob, log_prob })
     }
-}
-
-/// For a per-cell plane `f`, the four planes `f(step(s, a))` (moves off the grid stay put).
-fn shifted(g: Grid, f: &[f64]) -> [Vec<f64>; N_ACTIONS] {
-    let c = g.cols;
-    let mut out: [Vec<f64>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; g.len()]);
-    let [right, up, left, down] = &mut out;
-    for x in 0..g.rows {
-        let row = &f[x * c..(x + 1) * c];
-        let (r, l) = (&mut right[x * c..(x + 1) * c], &mut left[x * c..(x + 1) * c]);
-        r[..c - 1].copy_from_slice(&row[1..]);
-        r[c - 1] = row[c - 1];
-        l[1..].copy_from_slice(&row[..c - 1]);
-        l[0] = row[0];
-        let above = if x + 1 < g.rows { &f[(x + 1) * c..(x + 2) * c] } else { row };
-        let below = if x > 0 { &f[(x - 1) * c..x * c] } else { row };
-        up[x * c..(x + 1) * c].copy_from_slice(above);
-        down[x * c..(x + 1) * c].copy_from_slice(below);
-    }
-    out
 }
 
 simd_dispatch! {
-    /// Per state: `log π = l − max l − log Σ exp(l − max l)`, written over the logits in place,
-    /// and `π = exp(l − max l) / Σ exp(l − max l)`, returned. The exponentials are computed once,
-    /// in double precision, summed there and kept in single precision for `π`; the sum lies in
-    /// [1, 4], so its logarithm needs no special cases. A state whose logits are all −∞ gets NaN
-    /// (reported by the caller).
-    fn normalise(logit: &mut [Vec<f64>; N_ACTIONS]) -> [Vec<f32>; N_ACTIONS] {
+    /// Per state: `log π = l − max l − log Σ exp(l − max l)`, written over the logits `l` in
+    /// place, and `π = exp(l − max l) / Σ exp(l − max l)` into `prob`, for equally long runs
+    /// of states. The exponentials are computed once, in double precision, summed there and
+    /// kept in single precision for `π`; the sum lies in [1, 4], so its logarithm needs no
+    /// special cases. A state whose logits are all −∞ gets NaN (reported by the caller).
+    fn normalise(logit: [&mut [f64]; N_ACTIONS], prob: [&mut [f32]; N_ACTIONS]) -> () {
         let n = logit[0].len();
-        let mut m = vec![0.0; n];
-        {
-            let l: [&[f64]; N_ACTIONS] = std::array::from_fn(|a| &logit[a][..n]);
-            for (s, out) in m.iter_mut().enumerate() {
-                *out = fmax(fmax(l[0][s], l[1][s]), fmax(l[2][s], l[3][s]));
-            }
+        let [l0, l1, l2, l3] = logit;
+        let (l0, l1, l2, l3) = (&mut l0[..n], &mut l1[..n], &mut l2[..n], &mut l3[..n]);
+        let [p0, p1, p2, p3] = prob;
+        let (p0, p1, p2, p3) = (&mut p0[..n], &mut p1[..n], &mut p2[..n], &mut p3[..n]);
+        for s in 0..n {
+            let m = fmax(fmax(l0[s], l1[s]), fmax(l2[s], l3[s]));
+            let e = [exp(l0[s] - m), exp(l1[s] - m), exp(l2[s] - m), exp(l3[s] - m)];
+            let sum = ((e[0] + e[1]) + e[2]) + e[3];
+            let (lse, scale) = (m + ln(sum), (1.0 / sum) as f32);
+            l0[s] -= lse;
+            l1[s] -= lse;
+            l2[s] -= lse;
+            l3[s] -= lse;
+            p0[s] = e[0] as f32 * scale;
+            p1[s] = e[1] as f32 * scale;
+            p2[s] = e[2] as f32 * scale;
+            p3[s] = e[3] as f32 * scale;
         }
-        let mut sum = vec![0.0; n];
-        let mut prob: [Vec<f32>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; n]);
-        for (l, p) in logit.iter().zip(prob.iter_mut()) {
-            for (((acc, &x), &mx), p) in sum.iter_mut().zip(&l[..n]).zip(&m).zip(&mut p[..n]) {
-                let e = exp(x - mx);
-                *acc += e;
-                *p = e as f32;
-            }
-        }
-        // `m` becomes the log-normaliser, `sum` the probability scale.
-        for (m, s) in m.iter_mut().zip(sum.iter_mut()) {
-            *m += ln(*s);
-            *s = 1.0 / *s;
-        }
-        for (l, p) in logit.iter_mut().zip(prob.iter_mut()) {
-            for (((x, p), &lse), &scale) in l[..n].iter_mut().zip(&mut p[..n]).zip(&m).zip(&sum) {
-                *x -= lse;
-                *p *= scale as f32;
-            }
-        }
-        prob
     }
 }
 
@@ -254,6 +264,27 @@ mod tests {
         for (a, l) in logits.iter().enumerate() {
             assert!((p.log_prob[a][1] - (l - lse)).abs() < 1e-12, "action {a}");
         }
+    }
+
+    #[test]
+    fn from_values_equals_from_logits_of_the_next_cells_and_rejects_non_finite_values() {
+        let g = Grid { rows: 5, cols: 6 };
+        let r: Vec<f64> = (0..g.len()).map(|s| ((s * 13) % 5) as f64 * 0.2).collect();
+        let v: Vec<f64> = (0..g.len()).map(|s| ((s * 7) % 11) as f64 * 0.3).collect();
+        let p = Policy::from_values(g, &r, &v, 0.9, Backup::Authors, 20.0).unwrap();
+        let logit = std::array::from_fn(|a| {
+            (0..g.len())
+                .map(|s| {
+                    let n = g.index(g.step(g.cell(s), a));
+                    20.0 * (r[n] + 0.9 * v[n])
+                })
+                .collect()
+        });
+        assert_eq!(p, Policy::from_logits(g, logit).unwrap());
+        let mut bad = v.clone();
+        bad[8] = f64::NAN;
+        let err = Policy::from_values(g, &r, &bad, 0.9, Backup::Authors, 20.0).unwrap_err().to_string();
+        assert!(err.contains(&format!("{:?}", g.cell(8))), "{err}");
     }
 
     #[test]

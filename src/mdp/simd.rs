@@ -26,6 +26,27 @@ pub fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
     lanes.iter().fold(tail, |m, &v| fmax(m, v))
 }
 
+/// `Σ c[k] xᵏ` by Estrin's scheme: pairs `c[2j] + c[2j+1]·x`, then pairs of those with `x²`,
+/// and so on. Its dependency chains are `log₂` of the degree long instead of Horner's degree,
+/// so the vector units are not left waiting on one long chain per value.
+#[inline(always)]
+fn estrin(x: f64, c: &[f64]) -> f64 {
+    let mut level: [f64; 16] = [0.0; 16];
+    let mut n = c.len().div_ceil(2);
+    for (j, l) in level.iter_mut().enumerate().take(n) {
+        *l = if 2 * j + 1 < c.len() { c[2 * j] + c[2 * j + 1] * x } else { c[2 * j] };
+    }
+    let mut xp = x * x;
+    while n > 1 {
+        for j in 0..n.div_ceil(2) {
+            level[j] = if 2 * j + 1 < n { level[2 * j] + level[2 * j + 1] * xp } else { level[2 * j] };
+        }
+        n = n.div_ceil(2);
+        xp = xp * xp;
+    }
+    level[0]
+}
+
 /// `eˣ` for `x ≤ 0` (and moderately positive `x`), branch-free so that loops over it
 /// vectorise: `x = k ln 2 + r` with `|r| ≤ ln 2 / 2`, a degree-11 Taylor polynomial for `eʳ`
 /// (relative error below 1e-14), and `2ᵏ` assembled from its exponent bits. Arguments below
@@ -42,22 +63,23 @@ pub fn exp(x: f64) -> f64 {
     let t = x * LOG2E + SHIFT;
     let kf = t - SHIFT;
     let r = (x - kf * LN2_HI) - kf * LN2_LO;
-    let mut p = 1.0 / 39_916_800.0;
-    for c in [
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-        1.0,
-        1.0,
-    ] {
-        p = p * r + c;
-    }
+    let p = estrin(
+        r,
+        &[
+            1.0,
+            1.0,
+            0.5,
+            1.0 / 6.0,
+            1.0 / 24.0,
+            1.0 / 120.0,
+            1.0 / 720.0,
+            1.0 / 5_040.0,
+            1.0 / 40_320.0,
+            1.0 / 362_880.0,
+            1.0 / 3_628_800.0,
+            1.0 / 39_916_800.0,
+        ],
+    );
     // `t`'s low mantissa bits hold k (the shift's own low bits are zero), so adding the
     // exponent bias and shifting into the exponent field gives 2ᵏ without a float-to-integer
     // conversion (which has no vector instruction before AVX-512).
@@ -82,11 +104,10 @@ pub fn ln(x: f64) -> f64 {
     let big = m > std::f64::consts::SQRT_2;
     let (m, e) = if big { (m * 0.5, e + 1.0) } else { (m, e) };
     let z = (m - 1.0) / (m + 1.0);
-    let z2 = z * z;
-    let mut p = 1.0 / 19.0;
-    for c in [1.0 / 17.0, 1.0 / 15.0, 1.0 / 13.0, 1.0 / 11.0, 1.0 / 9.0, 1.0 / 7.0, 1.0 / 5.0, 1.0 / 3.0, 1.0] {
-        p = p * z2 + c;
-    }
+    let p = estrin(
+        z * z,
+        &[1.0, 1.0 / 3.0, 1.0 / 5.0, 1.0 / 7.0, 1.0 / 9.0, 1.0 / 11.0, 1.0 / 13.0, 1.0 / 15.0, 1.0 / 17.0, 1.0 / 19.0],
+    );
     e * LN2_HI + (2.0 * z * p + e * LN2_LO)
 }
 
