@@ -142,6 +142,10 @@ enum Command {
     Run {
         /// The experiment file (e.g. `experiments/paper_table.json`).
         experiment: PathBuf,
+        /// Count results computed by another code version as done (by default they are
+        /// recomputed, since kernels and numerics change between versions).
+        #[arg(long)]
+        keep_stale: bool,
     },
     /// Plan, shard and collect an experiment's runs (for clusters, e.g. a Slurm job array).
     Sweep {
@@ -249,6 +253,9 @@ enum SweepAction {
         /// `i/n` (0-based): this process runs shard i of n.
         #[arg(long, default_value = "0/1")]
         shard: String,
+        /// As for `kinirl run`.
+        #[arg(long)]
+        keep_stale: bool,
     },
     /// Aggregate finished runs into the tables.
     Collect {
@@ -296,10 +303,10 @@ fn run(cli: Cli) -> Result<()> {
             let cfg = run_config(config.as_deref())?;
             train_cmd(&method, &data, &out, cfg, seed, TraceConfig { every: trace_every, steps: trace_steps })
         }
-        Command::Run { experiment } => {
+        Command::Run { experiment, keep_stale } => {
             let (exp, name) = Experiment::read(&experiment)?;
             let t0 = std::time::Instant::now();
-            let counts = runner::run_plan(&exp, &name, &experiment, None)?;
+            let counts = runner::run_plan(&exp, &name, &experiment, None, reuse(keep_stale))?;
             let (md, missing) = runner::collect(&exp, &name, &experiment)?;
             out!("{md}");
             eprintln!(
@@ -315,15 +322,22 @@ fn run(cli: Cli) -> Result<()> {
                 let (exp, name) = Experiment::read(&experiment)?;
                 let out = exp.output(&name);
                 for (k, run) in exp.plan(&experiment)?.iter().enumerate() {
-                    let status = if runner::is_done(&out, run) { "done" } else { "todo" };
+                    let status = if runner::is_done(&out, run, runner::Reuse::SameCode) {
+                        "done"
+                    } else if runner::is_done(&out, run, runner::Reuse::AnyCode) {
+                        "stale"
+                    } else {
+                        "todo"
+                    };
                     let point = serde_json::to_string(&run.point)?;
                     outln!("{k:4} {status} {:28} {:24} seed {:3} {point}", run.id, run.method.name, run.seed);
                 }
                 Ok(())
             }
-            SweepAction::Run { experiment, shard } => {
+            SweepAction::Run { experiment, shard, keep_stale } => {
                 let (exp, name) = Experiment::read(&experiment)?;
-                let counts = runner::run_plan(&exp, &name, &experiment, Some(runner::Shard::parse(&shard)?))?;
+                let shard_of = Some(runner::Shard::parse(&shard)?);
+                let counts = runner::run_plan(&exp, &name, &experiment, shard_of, reuse(keep_stale))?;
                 eprintln!("{name} shard {shard}: {counts}");
                 Ok(())
             }
@@ -448,7 +462,9 @@ fn figures_cmd(experiment: Option<&Path>, reference: Option<PathBuf>, out: &Path
         let mut nets: Vec<(String, kinirl::nn::Network)> = Vec::new();
         let mut simple: Vec<(String, Method)> = Vec::new();
         for m in &exp.methods {
-            let Some(run) = plan.iter().find(|r| r.method == *m && runner::is_done(&results, r)) else {
+            let Some(run) =
+                plan.iter().find(|r| r.method == *m && runner::is_done(&results, r, runner::Reuse::AnyCode))
+            else {
                 anyhow::bail!(
                     "method `{}` has no finished run in {}: run the experiment first",
                     m.name,
@@ -528,6 +544,15 @@ fn figures_cmd(experiment: Option<&Path>, reference: Option<PathBuf>, out: &Path
 }
 
 /// The run configuration of `--config`, or the defaults.
+/// The reuse policy of `--keep-stale`.
+fn reuse(keep_stale: bool) -> runner::Reuse {
+    if keep_stale {
+        runner::Reuse::AnyCode
+    } else {
+        runner::Reuse::SameCode
+    }
+}
+
 fn run_config(path: Option<&Path>) -> Result<RunConfig> {
     Ok(match path {
         Some(p) => read_json(p)?,

@@ -66,6 +66,22 @@ fn run_resume_and_shards_give_one_table() {
     assert!(log.contains("0 runs executed, 0 reused from other experiments, 8 skipped"), "{log}");
     assert_eq!(again, table);
 
+    // A result of other code is kept with --keep-stale and recomputed (to the same numbers:
+    // the code is in fact the same) by default.
+    let result_path = a.join("runs/tiny/runs").join(first).join("result.json");
+    let mut result: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&result_path).unwrap()).unwrap();
+    result["code_version"] = "0.0.0+older".into();
+    std::fs::write(&result_path, serde_json::to_string(&result).unwrap()).unwrap();
+    let (_, log) = kinirl(&a, &["run", "tiny.json", "--keep-stale"]);
+    assert!(log.contains("0 runs executed, 0 reused from other experiments, 8 skipped"), "{log}");
+    let (plan_text, _) = kinirl(&a, &["sweep", "plan", "tiny.json"]);
+    assert_eq!(plan_text.lines().filter(|l| l.contains(" stale ")).count(), 1, "{plan_text}");
+    let (recomputed, log) = kinirl(&a, &["run", "tiny.json"]);
+    assert!(log.contains("1 runs executed, 0 reused from other experiments, 7 skipped"), "{log}");
+    assert!(log.contains("has a result of other code"), "{log}");
+    assert_eq!(recomputed, table);
+    assert!(!a.join("runs/tiny/runs").join(format!("{first}.stale")).exists());
+
     for shard in ["0/3", "1/3", "2/3"] {
         kinirl(&b, &["sweep", "run", "tiny.json", "--shard", shard]);
     }

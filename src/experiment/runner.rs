@@ -111,9 +111,19 @@ fn network_of(kind: MethodKind, base: &NetworkConfig) -> NetworkConfig {
     NetworkConfig { kind, ..base.clone() }
 }
 
-/// Whether a run's result exists for its hash.
-pub fn is_done(out: &Path, plan: &RunPlan) -> bool {
-    read_result(out, plan).is_some()
+/// Which finished results count as done.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reuse {
+    /// Only results of this code version: a result computed by other code is recomputed
+    /// (the default — kernels and numerics change between versions).
+    SameCode,
+    /// Results of any code version (`--keep-stale`, e.g. after a change to documentation).
+    AnyCode,
+}
+
+/// Whether a run's result exists for its hash (and, under [`Reuse::SameCode`], this code).
+pub fn is_done(out: &Path, plan: &RunPlan, reuse: Reuse) -> bool {
+    read_result(out, plan).is_some_and(|r| reuse == Reuse::AnyCode || r.code_version == crate::io::code_version())
 }
 
 /// The result of a run, if it exists for the run's hash.
@@ -123,10 +133,18 @@ pub fn read_result(out: &Path, plan: &RunPlan) -> Option<RunResult> {
     (r.hash == plan.hash).then_some(r)
 }
 
-/// Runs one plan entry (training when the method needs it, then evaluation).
+/// Runs one plan entry (training when the method needs it, then evaluation). A finished run
+/// of other code in its directory is moved aside first (so that training starts afresh instead
+/// of resuming from its checkpoints) and deleted once the new result is written.
 pub fn execute(plan: &RunPlan, exp_name: &str, data: &Dataset, out: &Path) -> Result<RunResult> {
     let dir = out.join("runs").join(&plan.id);
+    let stale = out.join("runs").join(format!("{}.stale", plan.id));
     let code_version = crate::io::code_version();
+    if read_result(out, plan).is_some_and(|r| r.code_version != code_version) {
+        let _ = std::fs::remove_dir_all(&stale);
+        std::fs::rename(&dir, &stale).map_err(|e| Error::io(&dir, e))?;
+        eprintln!("{exp_name}: run {} has a result of other code; recomputing it", plan.id);
+    }
     crate::io::write_json_atomic(
         &dir.join("run.json"),
         &serde_json::json!({ "experiment": exp_name, "plan": plan, "dataset": data.dir, "code_version": code_version }),
@@ -159,6 +177,7 @@ pub fn execute(plan: &RunPlan, exp_name: &str, data: &Dataset, out: &Path) -> Re
     };
     crate::io::write_json_atomic(&dir.join("samples.json"), &results)?;
     crate::io::write_json_atomic(&dir.join("result.json"), &result)?;
+    let _ = std::fs::remove_dir_all(&stale);
     Ok(result)
 }
 
@@ -190,13 +209,13 @@ impl Shard {
 }
 
 /// A finished run of another experiment with the same hash, as its run directory.
-fn identical_elsewhere(out: &Path, plan: &RunPlan) -> Option<PathBuf> {
+fn identical_elsewhere(out: &Path, plan: &RunPlan, reuse: Reuse) -> Option<PathBuf> {
     let root = out.parent().filter(|p| !p.as_os_str().is_empty())?;
     let mut dirs: Vec<PathBuf> = std::fs::read_dir(root).ok()?.flatten().map(|e| e.path()).collect();
     dirs.sort();
     dirs.into_iter()
         .filter(|d| d.as_path() != out)
-        .find(|d| read_result(d, plan).is_some())
+        .find(|d| is_done(d, plan, reuse))
         .map(|d| d.join("runs").join(&plan.id))
 }
 
@@ -262,20 +281,22 @@ impl std::fmt::Display for Counts {
 }
 
 /// Runs the experiment's plan (or one shard of it), skipping finished runs and copying runs
-/// another experiment already finished.
-pub fn run_plan(exp: &Experiment, name: &str, path: &Path, shard: Option<Shard>) -> Result<Counts> {
+/// another experiment already finished (finished by this code, unless `reuse` says any). A
+/// run whose result came from other code is recomputed from scratch, its old directory
+/// replaced only when the new result is written.
+pub fn run_plan(exp: &Experiment, name: &str, path: &Path, shard: Option<Shard>, reuse: Reuse) -> Result<Counts> {
     let plan = exp.plan(path)?;
     let out = exp.output(name);
     let mine: Vec<&RunPlan> =
         plan.iter().enumerate().filter(|(k, _)| shard.is_none_or(|s| s.owns(*k))).map(|(_, r)| r).collect();
-    let todo: Vec<&RunPlan> = mine.iter().copied().filter(|r| !is_done(&out, r)).collect();
+    let todo: Vec<&RunPlan> = mine.iter().copied().filter(|r| !is_done(&out, r, reuse)).collect();
     let mut counts = Counts { executed: 0, reused: 0, skipped: mine.len() - todo.len() };
     if !todo.is_empty() {
         crate::io::write_json_atomic(&out.join("plan.json"), &plan)?;
     }
     let mut fresh = Vec::new();
     for run in todo {
-        match identical_elsewhere(&out, run) {
+        match identical_elsewhere(&out, run, reuse) {
             Some(src) => {
                 adopt(&src, run, name, &out)?;
                 eprintln!("{name}: run {} reused from {}", run.id, src.display());
