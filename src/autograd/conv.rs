@@ -2,9 +2,9 @@
 //!
 //! `y = act(pad(x) ⊛ w + b)` for `x: [N, Cin, H, W]`, `w: [Cout, Cin, k, k]`, `b: [Cout]`, where
 //! `pad` adds `p` cells per side (zero or reflection, as PyTorch's `padding_mode`) and `act` is
-//! the identity or ReLU. The fusion is for speed, not semantics: the padded input and the
-//! pre-activation are never materialised, which removes four full passes over the batch per
-//! layer; the unfused primitives (pad, add_channel, relu) exist on the tape as well and are
+//! the identity or ReLU. The fusion is for speed, not semantics: the padded batch and the
+//! pre-activation are never materialised (only one sample's padded input at a time), which
+//! removes four full passes over the batch per layer; the unfused primitives (pad, add_channel, relu) exist on the tape as well and are
 //! gradient-checked against this kernel.
 //!
 //! Each sample is turned into GEMMs in one of two ways:

@@ -11,14 +11,17 @@ pub fn fmax(a: f64, b: f64) -> f64 {
     }
 }
 
-/// Largest `|a − b|`, with independent lanes so that it vectorises.
+/// Largest `|a − b|`, over 32 independent lanes (four vectors, so that no step waits on the
+/// previous one) so that it vectorises.
 #[inline(always)]
 pub fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
-    let mut lanes = [0.0f64; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    const L: usize = 32;
+    let mut lanes = [0.0f64; L];
+    let (ca, cb) = (a.chunks_exact(L), b.chunks_exact(L));
     let (ra, rb) = (ca.remainder(), cb.remainder());
     for (x, y) in ca.zip(cb) {
-        for l in 0..8 {
+        let (x, y): (&[f64; L], &[f64; L]) = (x.try_into().expect("L values"), y.try_into().expect("L values"));
+        for l in 0..L {
             lanes[l] = fmax(lanes[l], (x[l] - y[l]).abs());
         }
     }
@@ -144,8 +147,8 @@ mod tests {
 
     #[test]
     fn lane_reductions_match_scalar_ones() {
-        let a: Vec<f64> = (0..37).map(|i| (i as f64 * 0.7).sin()).collect();
-        let b: Vec<f64> = (0..37).map(|i| (i as f64 * 0.3).cos()).collect();
+        let a: Vec<f64> = (0..91).map(|i| (i as f64 * 0.7).sin()).collect();
+        let b: Vec<f64> = (0..91).map(|i| (i as f64 * 0.3).cos()).collect();
         let want = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
         assert_eq!(max_abs_diff(&a, &b), want);
     }

@@ -50,6 +50,9 @@ pub fn expected_svf_seq(policies: &[Policy], start: Cell, horizon: usize) -> Res
     Ok(svf.into_iter().map(f64::from).collect())
 }
 
+/// Lanes of the propagation kernel (one AVX-512 register of f32).
+const LANES: usize = 16;
+
 /// `next(s)` of a cell next to the grid's border (see [`propagate`]).
 #[inline(always)]
 fn border_cell(d: &[f32], policy: &Policy, x: usize, y: usize) -> f32 {
@@ -109,18 +112,27 @@ simd_dispatch! {
             // Columns away from the left and right borders, and rows away from the top and
             // bottom, take the vectorised path.
             let (lo, hi) = (y0.max(1), y1.min(cols - 2) + 1);
-            if x > 0 && x + 1 < rows && lo < hi {
-                let (a, b) = (row + lo, row + hi);
-                let (fr, pr) = (&d[a - 1..b - 1], &right[a - 1..b - 1]);
-                let (fl, pl) = (&d[a + 1..b + 1], &left[a + 1..b + 1]);
-                let (fu, pu) = (&d[a - cols..b - cols], &up[a - cols..b - cols]);
-                let (fd, pd) = (&d[a + cols..b + cols], &down[a + cols..b + cols]);
-                let (out, acc) = (&mut next[a..b], &mut svf[a..b]);
-                for i in 0..hi - lo {
-                    let v = fr[i] * pr[i] + fl[i] * pl[i] + fu[i] * pu[i] + fd[i] * pd[i];
-                    let v = if v < FLUSH { 0.0 } else { v };
-                    out[i] = v;
-                    acc[i] += v;
+            if x > 0 && x + 1 < rows && lo < hi && cols >= LANES + 2 {
+                // Whole vectors from `lo`; one that would pass the last interior column is
+                // moved back, and its lanes that an earlier vector covered (same `next`, so
+                // stored again harmlessly) are not added to `svf` twice. Lanes past `hi` lie
+                // outside the diamond, so they pull zero mass.
+                let ld = |v: &[f32], at: usize| -> [f32; LANES] { v[at..at + LANES].try_into().expect("LANES values") };
+                for start in (lo..hi).step_by(LANES) {
+                    let at = start.min(cols - 1 - LANES);
+                    let (skip, i) = (start - at, row + at);
+                    let (fr, pr) = (ld(d, i - 1), ld(right, i - 1));
+                    let (fl, pl) = (ld(d, i + 1), ld(left, i + 1));
+                    let (fu, pu) = (ld(d, i - cols), ld(up, i - cols));
+                    let (fd, pd) = (ld(d, i + cols), ld(down, i + cols));
+                    let out: &mut [f32; LANES] = (&mut next[i..i + LANES]).try_into().expect("LANES values");
+                    let acc: &mut [f32; LANES] = (&mut svf[i..i + LANES]).try_into().expect("LANES values");
+                    for l in 0..LANES {
+                        let v = fr[l] * pr[l] + fl[l] * pl[l] + fu[l] * pu[l] + fd[l] * pd[l];
+                        let v = if v < FLUSH { 0.0 } else { v };
+                        out[l] = v;
+                        acc[l] += if l < skip { 0.0 } else { v };
+                    }
                 }
                 for y in (y0..lo).chain(hi..=y1) {
                     let v = cell(y);
@@ -178,19 +190,31 @@ mod tests {
         svf
     }
 
+    /// On a grid narrower than a vector (scalar path) and on wider ones (vector path, spans
+    /// near both borders, moved-back vectors), starts in corners and inside.
     #[test]
     fn mass_equals_the_horizon_and_matches_direct_propagation() {
-        let g = Grid { rows: 11, cols: 8 };
+        let cases = [
+            (Grid { rows: 11, cols: 8 }, vec![((5, 4), 1), ((0, 0), 7), ((10, 7), 30), ((3, 2), 2)]),
+            (Grid { rows: 23, cols: 37 }, vec![((11, 18), 40), ((0, 36), 25), ((22, 1), 9), ((5, 30), 60)]),
+            (Grid { rows: 20, cols: 19 }, vec![((10, 9), 30), ((19, 18), 12)]),
+        ];
+        for (g, starts) in cases {
+            mass_and_direct(g, &starts);
+        }
+    }
+
+    fn mass_and_direct(g: Grid, starts: &[(Cell, usize)]) {
         let p = skewed_policy(g);
-        for &(start, horizon) in &[((5, 4), 1), ((0, 0), 7), ((10, 7), 30), ((3, 2), 2)] {
+        for &(start, horizon) in starts {
             let svf = expected_svf(&p, start, horizon).unwrap();
             let mass: f64 = svf.iter().sum();
             assert!((mass - horizon as f64).abs() < 1e-5 * horizon as f64, "mass {mass} for horizon {horizon}");
             let want = naive(&p, start, horizon);
             let diff = svf.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            assert!(diff < 1e-5, "{diff}");
+            assert!(diff < 1e-5, "{diff} on {g:?} from {start:?}");
         }
-        assert!(expected_svf(&p, (11, 0), 3).is_err());
+        assert!(expected_svf(&p, (g.rows as i64, 0), 3).is_err());
     }
 
     #[test]

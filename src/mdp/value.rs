@@ -130,45 +130,49 @@ fn neighbours(v: &[f64], g: Grid, x: usize, y: usize) -> [f64; 4] {
 simd_dispatch! {
     /// Synchronous value iteration. Values live in a buffer with a one-cell border of ghost
     /// cells that repeat the edge values — which is exactly "a move off the grid stays put" —
-    /// so every sweep is the same shifted-row update for every cell, with no edge cases, and the
-    /// largest change is measured row by row while the row is in cache. Returns the values, the
-    /// sweeps done and the last residual.
+    /// so every sweep is one long shifted-buffer update over all rows at once, ghost columns
+    /// included (their values are garbage until they are reset to the edges), with no edge
+    /// cases. The largest change is then taken over the same range: a ghost cell's change
+    /// equals its edge cell's. Returns the values, the sweeps done and the last residual.
     #[allow(clippy::too_many_arguments)]
     fn sync_iterate(reward: &[f64], g: Grid, gamma: f64, backup: Backup, bg: f64, tolerance: f64, max_iterations: usize) -> (Vec<f64>, usize, f64) {
         let (rows, c) = (g.rows, g.cols);
         let w = c + 2;
         let mut a = vec![0.0; (rows + 2) * w];
         let mut b = a.clone();
+        let mut r = a.clone();
+        for x in 0..rows {
+            r[(x + 1) * w + 1..(x + 1) * w + 1 + c].copy_from_slice(&reward[x * c..(x + 1) * c]);
+        }
+        // Rows 1 ..= rows of the buffer, ghost columns included.
+        let (lo, hi) = (w, (rows + 1) * w);
         let (mut iterations, mut residual) = (0, f64::INFINITY);
         while iterations < max_iterations && residual > tolerance {
             iterations += 1;
-            residual = 0.0;
-            for x in 0..rows {
-                let row = (x + 1) * w;
-                let (right, left) = (&a[row + 2..row + 2 + c], &a[row..row + c]);
-                let (up, down, here) = (&a[row + w + 1..row + w + 1 + c], &a[row - w + 1..row - w + 1 + c], &a[row + 1..row + 1 + c]);
-                let r = &reward[x * c..(x + 1) * c];
-                let out = &mut b[row + 1..row + 1 + c];
+            {
+                let (right, left, up, down) = (&a[lo + 1..hi + 1], &a[lo - 1..hi - 1], &a[lo + w..hi + w], &a[lo - w..hi - w]);
+                let (r, out) = (&r[lo..hi], &mut b[lo..hi]);
                 match backup {
                     Backup::Authors => {
-                        for i in 0..c {
+                        for i in 0..hi - lo {
                             out[i] = r[i] + gamma * fmax(fmax(right[i], up[i]), fmax(left[i], down[i]));
                         }
                     }
                     Backup::Soft => {
-                        for i in 0..c {
+                        for i in 0..hi - lo {
                             out[i] = r[i] + gamma * combine([right[i], up[i], left[i], down[i]], backup, bg);
                         }
                     }
                 }
-                residual = fmax(residual, max_abs_diff(out, here));
-                // Ghost columns repeat the row's edge cells.
-                b[row] = b[row + 1];
-                b[row + c + 1] = b[row + c];
             }
-            // Ghost rows repeat the first and last rows.
+            // Ghost columns and rows repeat the edge cells.
+            for x in 1..=rows {
+                b[x * w] = b[x * w + 1];
+                b[x * w + c + 1] = b[x * w + c];
+            }
             b.copy_within(w..2 * w, 0);
             b.copy_within(rows * w..(rows + 1) * w, (rows + 1) * w);
+            residual = max_abs_diff(&b[lo..hi], &a[lo..hi]);
             std::mem::swap(&mut a, &mut b);
         }
         let value = (0..rows).flat_map(|x| a[(x + 1) * w + 1..(x + 1) * w + 1 + c].iter().copied()).collect();
