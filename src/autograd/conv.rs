@@ -252,34 +252,25 @@ pub fn forward<T: Float>(x: &Tensor<T>, w: &Tensor<T>, b: Option<&Tensor<T>>, p:
                 let rows = tile.min(g.ho - oy0);
                 let t = rows * g.wo;
                 let y_tile = &mut y[oy0 * g.wo..];
-                if g.direct() {
-                    gemm_strided(
-                        y_tile,
-                        hw_out,
-                        w.data(),
-                        g.k(),
-                        Trans::No,
-                        &xs[oy0 * g.wo..],
-                        hw_out,
-                        Trans::No,
-                        [g.cout, g.k(), t],
-                        false,
-                    );
+                // The input plane is its own lowered matrix for a plain 1 × 1 kernel.
+                let (lowered, ld): (&[T], usize) = if g.direct() {
+                    (&xs[oy0 * g.wo..], hw_out)
                 } else {
                     g.im2col(xs, &mut col, oy0, rows);
-                    gemm_strided(
-                        y_tile,
-                        hw_out,
-                        w.data(),
-                        g.k(),
-                        Trans::No,
-                        &col,
-                        t,
-                        Trans::No,
-                        [g.cout, g.k(), t],
-                        false,
-                    );
-                }
+                    (&col, t)
+                };
+                gemm_strided(
+                    y_tile,
+                    hw_out,
+                    w.data(),
+                    g.k(),
+                    Trans::No,
+                    lowered,
+                    ld,
+                    Trans::No,
+                    [g.cout, g.k(), t],
+                    false,
+                );
                 for co in 0..g.cout {
                     let bias = b.map_or(T::ZERO, |b| b.data()[co]);
                     epilogue(&mut y[co * hw_out + oy0 * g.wo..][..t], bias, p.relu);
