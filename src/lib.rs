@@ -18,6 +18,7 @@ pub mod io;
 pub mod irl;
 pub mod mdp;
 pub mod metrics;
+pub mod plot;
 pub mod rng;
 pub mod simd;
 pub mod tensor;

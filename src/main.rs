@@ -110,6 +110,14 @@ enum Command {
     DatasetStats {
         /// The dataset directory.
         dir: PathBuf,
+        /// Also compare one split with real samples in the authors' layout (default: the
+        /// authors' published examples) channel by channel, across the path, in texture and
+        /// kinematics; writes `compare_real.json` and `compare_real.png` into the dataset.
+        #[arg(long, num_args = 0..=1, value_name = "REAL_DIR")]
+        compare_real: Option<Option<PathBuf>>,
+        /// The split compared with the real samples.
+        #[arg(long, default_value = "test")]
+        split: String,
     },
     /// Train a method (deep IRL with or without kinematics, or behaviour cloning).
     Train {
@@ -295,8 +303,17 @@ fn run(cli: Cli) -> Result<()> {
             }
             generate_cmd(&out, &cfg, seed, preview)
         }
-        Command::DatasetStats { dir } => {
+        Command::DatasetStats { dir, compare_real, split } => {
             outln!("{}", synthetic::dataset_stats(&dir)?);
+            if let Some(real) = compare_real {
+                let real = match real {
+                    Some(r) => r,
+                    None => kinirl::io::reference_dir("dataset-stats --compare-real")
+                        .ok_or_else(|| anyhow::anyhow!("no real samples: pass --compare-real DIR"))?
+                        .join("upstream-example"),
+                };
+                outln!("\n{}", kinirl::data::compare::compare_with_real(&dir, parse_split(&split)?, &real)?);
+            }
             Ok(())
         }
         Command::Train { method, data, out, config, seed, trace_every, trace_steps } => {

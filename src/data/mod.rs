@@ -2,8 +2,10 @@
 
 pub mod augment;
 pub mod balance;
+pub mod compare;
 pub mod dataset;
 pub mod features;
 pub mod mat;
+pub mod real;
 pub mod sample;
 pub mod synthetic;
