@@ -41,6 +41,8 @@ pub struct Realism {
     pub variants: Vec<Variant>,
     /// By situation (where known): NLL with every channel and with kinematics alone.
     pub by_situation: Vec<(String, MeanCi, MeanCi)>,
+    /// Per sample: its id, NLL with every channel and with kinematics alone.
+    pub per_sample: Vec<(String, f64, f64)>,
 }
 
 /// An edit of the network input.
@@ -108,5 +110,14 @@ pub fn realism(net: &Network, items: &[Item], norm: &Normalisation, cfg: &RunCon
         let pick = |v: &[f64]| mean_ci(&idx.iter().map(|&i| v[i]).collect::<Vec<_>>());
         by_situation.push((label, pick(&full), pick(&kinematics_alone)));
     }
-    Ok(Realism { samples: items.len(), uniform_nll: mean_ci(&uniform), full: mean_ci(&full), variants, by_situation })
+    let per_sample =
+        items.iter().zip(full.iter().zip(&kinematics_alone)).map(|(it, (&f, &k))| (it.info.id.clone(), f, k)).collect();
+    Ok(Realism {
+        samples: items.len(),
+        uniform_nll: mean_ci(&uniform),
+        full: mean_ci(&full),
+        variants,
+        by_situation,
+        per_sample,
+    })
 }

@@ -11,11 +11,15 @@
 //!   perpendicular to the smoothed path at offsets `−15 … 15` m, averaged along the path; from
 //!   the luminance profile the trail's width (full width at half the peak's height above the
 //!   surroundings, `|offset| ≥ 10`) and brightness; from the height profile the depth of the
-//!   corridor; the variance at the path and 4–6 m beside it;
+//!   corridor; the variance at the path and 4–6 m beside it; the share of cells more than
+//!   [`AWAY_M`] from the path that are as bright as the path (other trails, worn open ground)
+//!   and how smooth they are;
 //! * **texture**: the autocorrelation of each channel along rows and columns, its e-folding
 //!   length, and the cell-scale residual (a cell minus the mean of its 3 × 3 neighbourhood);
 //! * **distribution**: the shares of smooth (variance < 0.1 m²) and clipped (≥ 4.9 m²)
-//!   cells, the crop's height range, luminance quantiles and greenness;
+//!   cells, the crop's height range, the quantiles of the height above the local ground (the
+//!   5th percentile of a 15 × 15 m window: how tall the vegetation stands), luminance
+//!   quantiles and greenness;
 //! * **missing returns**: NaN cells, cells with zero variance, and "flat" cells whose five
 //!   channels equal their right neighbour's exactly (the mark of filled-in gaps);
 //! * **kinematics**: past and future length, duration and chord speed, the curvature κ and
@@ -41,6 +45,9 @@ use std::path::Path;
 
 /// Cells farther than this from every path cell are "off the path", m.
 pub const OFF_PATH_M: f64 = 8.0;
+/// Cells farther than this from the path count as "away from it" when looking for other
+/// ground as bright as the path (trails elsewhere, open worn areas), m.
+pub const AWAY_M: f64 = 6.0;
 /// Half-width of the cross-path profiles, m.
 pub const PROFILE_HALF_M: i64 = 15;
 /// Largest autocorrelation lag measured, cells.
@@ -287,6 +294,24 @@ fn residual_sd(p: &[f64], rows: usize, cols: usize) -> f64 {
     sd(&r)
 }
 
+/// Half-side of the window whose lowest cells give the local ground, cells.
+const GROUND_WINDOW: usize = 7;
+
+/// Each cell's height above the local ground: the 5th percentile of the heights in the
+/// `(2 · GROUND_WINDOW + 1)²` window around it (clipped at the crop's border).
+fn above_ground(h: &[f64], rows: usize, cols: usize) -> Vec<f64> {
+    (0..rows * cols)
+        .map(|k| {
+            let (i, j) = (k / cols, k % cols);
+            let window: Vec<f64> = (i.saturating_sub(GROUND_WINDOW)..(i + GROUND_WINDOW + 1).min(rows))
+                .flat_map(|a| (j.saturating_sub(GROUND_WINDOW)..(j + GROUND_WINDOW + 1).min(cols)).map(move |b| (a, b)))
+                .map(|(a, b)| h[a * cols + b])
+                .collect();
+            h[k] - quantile(&window, 0.05)
+        })
+        .collect()
+}
+
 /// Cell-path length in cells, duration and chord speed (straight-line distance over time).
 fn path_motion(cells: &[Cell], times: &[f64]) -> (f64, f64, f64) {
     let n = cells.len();
@@ -371,6 +396,20 @@ fn measure(s: &Sample) -> Measured {
     for c in 0..ENV_CHANNELS {
         push("texture", format!("{} cell-scale residual sd", CHANNELS[c]), residual_sd(&planes[c], rows, cols));
     }
+    let path_lum =
+        quantile(&(0..rows * cols).filter(|&k| dist[k] == 0.0).map(|k| planes[lum][k]).collect::<Vec<_>>(), 0.5);
+    let away: Vec<usize> = (0..rows * cols).filter(|&k| dist[k] > AWAY_M).collect();
+    let as_bright: Vec<usize> = away.iter().copied().filter(|&k| planes[lum][k] >= 0.9 * path_lum).collect();
+    push(
+        "across the path",
+        "share of cells > 6 m from the path as bright as it (≥ 90% of its luminance)".into(),
+        as_bright.len() as f64 / away.len().max(1) as f64,
+    );
+    push(
+        "across the path",
+        "variance of those cells (median), m²".into(),
+        quantile(&as_bright.iter().map(|&k| planes[1][k]).collect::<Vec<_>>(), 0.5),
+    );
     let var = &planes[1];
     let share =
         |keep: &dyn Fn(usize) -> bool| (0..rows * cols).filter(|&k| keep(k)).count() as f64 / (rows * cols) as f64;
@@ -380,6 +419,10 @@ fn measure(s: &Sample) -> Measured {
     let (hmin, hmax) =
         h.iter().filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |a, &v| (a.0.min(v), a.1.max(v)));
     push("distribution", "height range of the crop, m".into(), hmax - hmin);
+    let above = above_ground(h, rows, cols);
+    for (q, label) in [(0.5, "median"), (0.75, "75th percentile"), (0.9, "90th percentile")] {
+        push("distribution", format!("height above the local ground, {label}, m"), quantile(&above, q));
+    }
     push("distribution", "luminance 10th percentile".into(), quantile(&planes[lum], 0.1));
     push("distribution", "luminance 90th percentile".into(), quantile(&planes[lum], 0.9));
     let green: Vec<f64> = (0..rows * cols).map(|k| planes[3][k] - 0.5 * (planes[2][k] + planes[4][k])).collect();
@@ -653,6 +696,10 @@ mod tests {
         assert_eq!(value(&m, "trail width"), 5.0);
         assert!((value(&m, "trail brightness") - 100.0).abs() < 1e-9);
         assert!((value(&m, "height corridor depth") - 4.0).abs() < 1e-9);
+        // Within 7 cells of the trail (10 of 80 rows off it) the ground is the trail's, 4 m
+        // below; elsewhere every window's ground is the cell's own level.
+        assert_eq!(value(&m, "height above the local ground, median"), 0.0);
+        assert!((value(&m, "height above the local ground, 90th") - 4.0).abs() < 1e-9);
         assert!((value(&m, "variance at the path") - 0.02).abs() < 1e-6);
         assert!(value(&m, "red contrast") > 2.0);
         assert!(value(&m, "variance contrast") < -2.0);

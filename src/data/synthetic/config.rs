@@ -166,7 +166,8 @@ pub struct TrailConfig {
     /// Number of branch trails per scene (attempts; a branch that finds no valid course is
     /// dropped). Default [3, 6].
     pub branches: [usize; 2],
-    /// Trail width, m, drawn per trail. Default [2, 5].
+    /// Trail width, m, drawn per trail (the real crops' trails measure 6–7 m across at half
+    /// their brightness). Default [2.5, 8].
     pub width_m: Span,
     /// Relative variation of a trail's width along its length (amplitude of a noise factor).
     /// Default 0.15.
@@ -208,7 +209,7 @@ impl Default for TrailConfig {
             main_trails: [2, 3],
             cross_trails: [1, 2],
             branches: [3, 6],
-            width_m: [2.0, 5.0],
+            width_m: [2.5, 8.0],
             width_variation: 0.15,
             width_wavelength_m: 40.0,
             meander: vec![
@@ -248,7 +249,8 @@ pub struct CoverConfig {
     /// traversable). Default 0.15.
     pub clearing_tall_grass_fraction: f64,
     /// Fraction of a scene's free area (outside trails, shoulders and clearings) that is
-    /// woodland, drawn per scene. Default [0.4, 0.6].
+    /// woodland, drawn per scene (with the real training set's height-variance mean of 1.08 m²
+    /// as the check). Default [0.5, 0.7].
     pub woodland_fraction: Span,
     /// Fraction of the free area that is tall grass (the next band of the same vegetation
     /// noise below woodland), drawn per scene. Default [0.15, 0.3].
@@ -259,15 +261,16 @@ pub struct CoverConfig {
     pub vegetation_detail: f64,
     /// Tree crowns per 100 m² of woodland. Default 3.5.
     pub tree_density: f64,
-    /// Bushes per 100 m² of woodland. Default 6.0.
+    /// Bushes per 100 m² of woodland (shrubs of 2–4 m between the crowns: the real crops'
+    /// vegetation stands 1–2.6 m above the local ground at the median). Default 8.0.
     pub bush_density: f64,
     /// Scattered trees per 100 m² of open (non-woodland) free area. Default 0.12.
     pub open_tree_density: f64,
-    /// Scattered bushes per 100 m² of open free area. Default 0.6.
+    /// Scattered bushes per 100 m² of open free area. Default 1.5.
     pub open_bush_density: f64,
     /// Tree crown radius, m. Default [1.5, 3.5].
     pub tree_radius_m: Span,
-    /// Bush radius, m. Default [0.6, 1.6].
+    /// Bush radius, m. Default [0.8, 2.2].
     pub bush_radius_m: Span,
     /// Rocks per 100 m² of free area. Default 0.15.
     pub rock_density: f64,
@@ -279,12 +282,12 @@ pub struct CoverConfig {
     /// An instance's drawn height is at least this fraction of its class's mean height.
     /// Default 0.5.
     pub min_height_fraction: f64,
-    /// Grass shoulder on each side of a trail, m: no obstacle closer to the trail edge.
-    /// Default 3.5.
+    /// Grass shoulder on each side of a trail, m: no obstacle closer to the trail edge (the
+    /// real crops' maximum height rises 2–4 m within a few metres of the trail). Default 2.5.
     pub shoulder_m: f64,
     /// Obstacle-free radius around every junction, m. Default 12.
     pub junction_clearance_m: f64,
-    /// Fraction of a trail shoulder's cells that are tall grass (noise patches). Default 0.25.
+    /// Fraction of a trail shoulder's cells that are tall grass (noise patches). Default 0.5.
     pub shoulder_tall_grass_fraction: f64,
 }
 
@@ -298,23 +301,23 @@ impl Default for CoverConfig {
             clearing_rim_wavelength_m: 12.0,
             clearing_dirt_prob: 0.4,
             clearing_tall_grass_fraction: 0.15,
-            woodland_fraction: [0.4, 0.6],
+            woodland_fraction: [0.5, 0.7],
             tall_grass_fraction: [0.15, 0.3],
             vegetation_wavelength_m: [70.0, 18.0],
             vegetation_detail: 0.45,
             tree_density: 3.5,
-            bush_density: 6.0,
+            bush_density: 8.0,
             open_tree_density: 0.12,
-            open_bush_density: 0.6,
+            open_bush_density: 1.5,
             tree_radius_m: [1.5, 3.5],
-            bush_radius_m: [0.6, 1.6],
+            bush_radius_m: [0.8, 2.2],
             rock_density: 0.15,
             rock_radius_m: [0.6, 1.5],
             dome_falloff: 0.5,
             min_height_fraction: 0.5,
-            shoulder_m: 3.5,
+            shoulder_m: 2.0,
             junction_clearance_m: 12.0,
-            shoulder_tall_grass_fraction: 0.25,
+            shoulder_tall_grass_fraction: 0.5,
         }
     }
 }
@@ -368,11 +371,11 @@ impl Default for ClassTable {
             rgb,
         };
         ClassTable {
-            trail: c(0.0, [0.0, 0.02], 0.018, 0.6, [222.0, 210.0, 200.0]),
+            trail: c(0.0, [0.0, 0.02], 0.008, 0.6, [222.0, 210.0, 200.0]),
             dirt: c(0.3, [0.03, 0.02], 0.035, 0.7, [160.0, 148.0, 124.0]),
             short_grass: c(0.5, [0.15, 0.05], 0.06, 0.8, [104.0, 128.0, 72.0]),
-            tall_grass: c(2.0, [0.9, 0.3], 1.0, 0.7, [146.0, 150.0, 98.0]),
-            bush: c(1000.0, [1.8, 0.6], 2.2, 0.6, [76.0, 100.0, 60.0]),
+            tall_grass: c(2.0, [0.9, 0.3], 0.8, 0.7, [146.0, 150.0, 98.0]),
+            bush: c(1000.0, [2.6, 0.8], 2.2, 0.6, [76.0, 100.0, 60.0]),
             tree: c(1000.0, [9.0, 3.0], 4.5, 0.5, [62.0, 84.0, 52.0]),
             rock: c(1000.0, [0.8, 0.4], 0.9, 0.6, [128.0, 124.0, 118.0]),
         }
@@ -385,7 +388,7 @@ impl Default for ClassTable {
 pub struct SensorConfig {
     /// Standard deviation of the max-height measurement noise, m. Default 0.03.
     pub height_noise_m: f64,
-    /// Variance of the range noise added to every cell's height variance, m². Default 0.004.
+    /// Variance of the range noise added to every cell's height variance, m². Default 0.002.
     pub variance_floor: f64,
     /// Height variance is clipped to this value, like the real data. Default 5.
     pub variance_clip: f64,
@@ -397,27 +400,49 @@ pub struct SensorConfig {
     /// Relative standard deviation of the per-cell brightness noise (common to the three
     /// channels). Default 0.08.
     pub luminance_noise: f64,
-    /// Standard deviation of the independent per-channel colour noise, 0–255 units. Default 6.
+    /// Standard deviation of the independent per-channel colour noise added after the blur,
+    /// 0–255 units. Default 4.
     pub colour_noise: f64,
     /// Amplitude of the spatially coherent tint (vegetation vigour, soil moisture), relative.
     /// Default 0.1.
     pub tint_amplitude: f64,
     /// Wavelength of the tint noise, m. Default 25.
     pub tint_wavelength_m: f64,
+    /// Standard deviation of the Gaussian footprint over which a cell's colour averages the
+    /// camera's pixels, m, drawn per scene. The real colour maps' autocorrelation length
+    /// (6–10 cells) and cell-scale residual (4–6 units) come from this blur. Default [0.9, 1.5].
+    pub colour_blur_m: Span,
+    /// Width of a trail's worn verge, over which its colour fades into the neighbouring
+    /// class's, m, drawn per scene. Default [0.5, 2.5].
+    pub verge_m: Span,
+    /// Per-scene factor on the colours of the vegetation classes (season and vigour; the two
+    /// real crops' vegetation differs by ×1.3–1.5 in brightness, their trails by ×1.15).
+    /// Default [0.8, 1.2].
+    pub vegetation_brightness: Span,
+    /// Share of the log-noise of a cell's height variance that is spatially coherent
+    /// (correlation with a smooth noise field; 0 gives independent speckle). Default 0.8.
+    pub variance_coherence: f64,
+    /// Wavelength of the coherent part of the variance noise, m. Default 6.
+    pub variance_wavelength_m: f64,
 }
 
 impl Default for SensorConfig {
     fn default() -> Self {
         SensorConfig {
             height_noise_m: 0.03,
-            variance_floor: 0.004,
+            variance_floor: 0.002,
             variance_clip: 5.0,
             brightness: [0.78, 1.02],
             colour_temperature: [-0.06, 0.06],
             luminance_noise: 0.08,
-            colour_noise: 6.0,
+            colour_noise: 4.0,
             tint_amplitude: 0.1,
             tint_wavelength_m: 25.0,
+            colour_blur_m: [0.9, 1.5],
+            verge_m: [0.5, 2.5],
+            vegetation_brightness: [0.8, 1.2],
+            variance_coherence: 0.8,
+            variance_wavelength_m: 6.0,
         }
     }
 }
@@ -611,7 +636,8 @@ impl DriverProfile {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SamplingConfig {
-    /// Length of the past path before t0, s, drawn per sample. Default [5, 6].
+    /// Length of the past path before t0, s, drawn per sample (the real samples' pasts span
+    /// 5.9 and 6.0 s from their first to their last cell). Default [5.5, 6.5].
     pub past_s: Span,
     /// Length of the future path after t0, s. Default 6.
     pub future_s: f64,
@@ -640,7 +666,7 @@ pub struct SamplingConfig {
 impl Default for SamplingConfig {
     fn default() -> Self {
         SamplingConfig {
-            past_s: [5.0, 6.0],
+            past_s: [5.5, 6.5],
             future_s: 6.0,
             spacing_s: [3.0, 5.0],
             max_samples_per_route: 3,
@@ -875,9 +901,21 @@ impl GeneratorConfig {
                 && e.luminance_noise >= 0.0
                 && e.colour_noise >= 0.0
                 && e.tint_amplitude >= 0.0
-                && e.tint_wavelength_m > 0.0,
+                && e.tint_wavelength_m > 0.0
+                && span_ok(e.colour_blur_m, 0.0, 10.0)
+                && span_ok(e.verge_m, 0.0, 10.0)
+                && e.verge_m[0] > 0.0
+                && span_ok(e.vegetation_brightness, 0.0, 4.0)
+                && (0.0..=1.0).contains(&e.variance_coherence)
+                && e.variance_wavelength_m > 0.0,
             "sensor",
-            "noise levels ≥ 0, clip > 0, brightness in [0, 4]",
+            "noise levels ≥ 0, clip > 0, brightness and vegetation_brightness in [0, 4], \
+             colour_blur_m and verge_m in [0, 10] m (verge > 0), variance_coherence in [0, 1]",
+        )?;
+        check(
+            e.verge_m[1] <= self.cover.shoulder_m + 1.0,
+            "sensor.verge_m",
+            "must not exceed cover.shoulder_m + 1 m (how far the distance to a trail is tracked)",
         )?;
         let v = &self.vehicle;
         check(

@@ -62,6 +62,11 @@ impl Cover {
         Cover::ALL.get(id).copied()
     }
 
+    /// Whether the class is living vegetation (its colour follows the scene's vegetation).
+    pub fn is_vegetation(self) -> bool {
+        matches!(self, Cover::ShortGrass | Cover::TallGrass | Cover::Bush | Cover::Tree)
+    }
+
     /// Whether no driver may enter the class.
     pub fn is_obstacle(self) -> bool {
         matches!(self, Cover::Bush | Cover::Tree | Cover::Rock)

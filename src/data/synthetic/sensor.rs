@@ -7,20 +7,30 @@
 //!   metres like the real files;
 //! * **height variance** = `V_c + g²/12 + variance_floor`, clipped at `variance_clip` (5, as in
 //!   the real data). `V_c` is log-normal with the class's median and log-sd (the roughness of
-//!   the cover: a trail's points lie within centimetres, a tree's spread over metres); `g²/12`
-//!   is the variance of heights over a 1 m cell tilted by slope `g`; the floor is range noise;
-//! * **mean red, green, blue** = `rgb_c · brightness · (1 ± temperature) · tint · luminance +
-//!   ε_rgb`, clamped to 0–255. `brightness` and `temperature` are drawn per scene (lighting and
-//!   white balance of the day: red scaled by `1 + t`, blue by `1 − t`), `tint` is a spatially
-//!   coherent noise factor (vegetation vigour, soil moisture), `luminance` a per-cell factor
-//!   common to the three channels, and `ε_rgb` independent per-channel noise.
+//!   the cover: a trail's points lie within centimetres, a tree's spread over metres); a share
+//!   [`SensorConfig::variance_coherence`] of its log-noise is spatially coherent (patches of
+//!   rougher and smoother grass rather than independent speckle per cell); `g²/12` is the
+//!   variance of heights over a 1 m cell tilted by slope `g`; the floor is range noise;
+//! * **mean red, green, blue**: the colour of the ground's surface, blurred by the camera's
+//!   footprint, under the scene's lighting:
+//!   `G_σ ∗ (rgb_c · vegetation · tint · luminance) · brightness · (1 ± temperature) + ε_rgb`,
+//!   clamped to 0–255. The surface colour is the class's, scaled on vegetation classes by a
+//!   per-scene factor (season, vigour), by a spatially coherent `tint` (soil moisture) and by
+//!   a per-cell `luminance` texture; within [`SensorConfig::verge_m`] of a trail's edge it
+//!   fades from the trail's colour into the neighbouring class's (the worn verge). `G_σ` is a
+//!   Gaussian of standard deviation σ drawn per scene ([`SensorConfig::colour_blur_m`]): a
+//!   cell's mean colour averages camera pixels whose footprint and registration error span
+//!   more than the cell, which is why the real maps are smooth (their colour autocorrelation
+//!   length is 6–10 cells; see `kinirl dataset-stats --compare-real`). `brightness` and
+//!   `temperature` are drawn per scene (lighting and white balance of the day: red scaled by
+//!   `1 + t`, blue by `1 − t`), and `ε_rgb` is independent per-channel noise.
 //!
 //! The class parameters are calibrated so that the channel statistics of a training split fall
-//! near the real training set's `data_mean_std.mat` and the trail / off-trail contrast near the
-//! real demo crop's (see `stats`).
+//! near the real training set's `data_mean_std.mat` (see `stats`), and the sensor's against the
+//! real samples' texture and cross-trail profiles (see `crate::data::compare`).
 
 use super::config::{ClassTable, SensorConfig};
-use super::cover::CoverMap;
+use super::cover::{Cover, CoverMap};
 use super::draw;
 use super::noise::Noise2;
 use super::terrain::Terrain;
@@ -76,30 +86,52 @@ impl FeatureMap {
         config: &SensorConfig,
     ) -> Self {
         let side = terrain.side;
+        let n = side * side;
         let lighting =
             Lighting { brightness: draw(rng, config.brightness), temperature: draw(rng, config.colour_temperature) };
+        let blur_m = draw(rng, config.colour_blur_m);
+        let verge_m = draw(rng, config.verge_m);
+        let vegetation = draw(rng, config.vegetation_brightness);
         let tint = Noise2::new(rng, side as f64, config.tint_wavelength_m);
+        let patches = Noise2::new(rng, side as f64, config.variance_wavelength_m);
+        let coherent = standardised(
+            &(0..n).map(|k| patches.at((k / side) as f64 + 0.5, (k % side) as f64 + 0.5)).collect::<Vec<_>>(),
+        );
+        let rho = config.variance_coherence;
         let factors = [
             lighting.brightness * (1.0 + lighting.temperature),
             lighting.brightness,
             lighting.brightness * (1.0 - lighting.temperature),
         ];
-        let mut channels: [Vec<f32>; CHANNELS] = std::array::from_fn(|_| Vec::with_capacity(side * side));
-        for k in 0..side * side {
+        let trail_rgb = classes.trail.rgb;
+        let mut channels: [Vec<f32>; CHANNELS] = std::array::from_fn(|_| Vec::with_capacity(n));
+        let mut surface: [Vec<f64>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
+        for (k, &coherent) in coherent.iter().enumerate() {
             let (i, j) = (k / side, k % side);
             let class = cover.class[k];
             let p = class.params(classes);
             let mut normal = || -> f64 { rng.sample(StandardNormal) };
             let height = terrain.elevation[k] + cover.height[k] + config.height_noise_m * normal();
-            let roughness = p.variance_median * (p.variance_log_sd * normal()).exp();
+            let log_noise = rho * coherent + (1.0 - rho * rho).sqrt() * normal();
+            let roughness = p.variance_median * (p.variance_log_sd * log_noise).exp();
             let variance =
                 (roughness + terrain.slope_sq(i, j) / 12.0 + config.variance_floor).min(config.variance_clip);
             let shade = (1.0 + config.tint_amplitude * tint.at(i as f64 + 0.5, j as f64 + 0.5))
                 * (1.0 + config.luminance_noise * normal());
+            let own = if class.is_vegetation() { vegetation } else { 1.0 };
+            let d = cover.trail_edge_m[k];
+            let verge =
+                if class != Cover::Trail && !class.is_obstacle() && d < verge_m { d.max(0.0) / verge_m } else { 1.0 };
             channels[0].push(height as f32);
             channels[1].push(variance as f32);
             for c in 0..3 {
-                let v = p.rgb[c] * factors[c] * shade + config.colour_noise * normal();
+                let colour = trail_rgb[c] + verge * (own * p.rgb[c] - trail_rgb[c]);
+                surface[c].push(colour * shade);
+            }
+        }
+        for (c, plane) in surface.iter().enumerate() {
+            for v in gaussian_blur(plane, side, blur_m) {
+                let v = v * factors[c] + config.colour_noise * rng.sample::<f64, _>(StandardNormal);
                 channels[2 + c].push(v.clamp(0.0, 255.0) as f32);
             }
         }
@@ -122,11 +154,46 @@ impl FeatureMap {
     }
 }
 
+/// `v` shifted and scaled to zero mean and unit standard deviation (unchanged if constant).
+fn standardised(v: &[f64]) -> Vec<f64> {
+    let n = v.len().max(1) as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
+    v.iter().map(|x| if sd > 0.0 { (x - mean) / sd } else { x - mean }).collect()
+}
+
+/// A `side × side` plane convolved with a normalised Gaussian of standard deviation `sigma`
+/// cells (separable, truncated at 3σ, edges replicated); unchanged for `sigma` = 0.
+fn gaussian_blur(plane: &[f64], side: usize, sigma: f64) -> Vec<f64> {
+    if sigma <= 0.0 {
+        return plane.to_vec();
+    }
+    let r = (3.0 * sigma).ceil() as i64;
+    let w: Vec<f64> = (-r..=r).map(|d| (-0.5 * (d as f64 / sigma).powi(2)).exp()).collect();
+    let total: f64 = w.iter().sum();
+    let w: Vec<f64> = w.iter().map(|x| x / total).collect();
+    let last = side as i64 - 1;
+    let pass = |src: &[f64], along_rows: bool| -> Vec<f64> {
+        (0..side * side)
+            .map(|k| {
+                let (i, j) = ((k / side) as i64, (k % side) as i64);
+                (-r..=r)
+                    .zip(&w)
+                    .map(|(d, wd)| {
+                        let (a, b) = if along_rows { ((i + d).clamp(0, last), j) } else { (i, (j + d).clamp(0, last)) };
+                        wd * src[a as usize * side + b as usize]
+                    })
+                    .sum()
+            })
+            .collect()
+    };
+    pass(&pass(plane, true), false)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::data::synthetic::config::GeneratorConfig;
-    use crate::data::synthetic::cover::Cover;
     use crate::data::synthetic::trails::TrailNetwork;
     use crate::rng::stream;
 
