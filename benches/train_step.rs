@@ -12,8 +12,7 @@ use kinirl::config::RunConfig;
 use kinirl::data::dataset::Dataset;
 use kinirl::data::sample::PathPolicy;
 use kinirl::data::synthetic::{generate, GeneratorConfig};
-use kinirl::mdp::Grid;
-use kinirl::nn::{NetworkConfig, NetworkKind};
+use kinirl::method::MethodKind;
 use kinirl::train::Trainer;
 
 #[global_allocator]
@@ -24,15 +23,15 @@ fn bench(c: &mut Criterion) {
     let _ = std::fs::remove_dir_all(&dir);
     let gen = GeneratorConfig { samples: 100, ..GeneratorConfig::default() };
     generate(&dir, &gen, 0, &|_, _| {}).expect("generate");
-    let data = Dataset::load(&dir, Grid::square(80), PathPolicy::Error).expect("dataset");
+    let data = Dataset::load(&dir, PathPolicy::Error).expect("dataset");
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("thread pool");
     let mut group = c.benchmark_group("train_step");
     group.sample_size(10);
-    for (label, kind) in [("ours", NetworkKind::TwoStage), ("bc", NetworkKind::BehaviourCloning)] {
-        let cfg = RunConfig::default();
-        let network = NetworkConfig { kind, ..NetworkConfig::default() };
+    for method in [MethodKind::Ours, MethodKind::Bc] {
+        let label = method.name();
         let out = dir.join(format!("run-{label}"));
-        let mut trainer = Trainer::new(&data, network, cfg, 0, &out, serde_json::json!({})).expect("trainer");
+        let mut trainer =
+            Trainer::new(&data, method, RunConfig::default(), 0, &out, serde_json::json!({})).expect("trainer");
         group.bench_function(format!("{label}/batch16_80x80/1thread"), |b| {
             b.iter(|| pool.install(|| trainer.train_step().expect("step")))
         });

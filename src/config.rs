@@ -15,7 +15,7 @@
 use crate::baselines::ekf::EkfConfig;
 use crate::data::augment::Rotation;
 use crate::data::features::FeatureConfig;
-use crate::data::synthetic::Split;
+use crate::data::schema::Split;
 use crate::error::{Error, Result};
 use crate::mdp::{Backup, SoftmaxSchedule, Sweep, ValueIterationConfig};
 use crate::nn::optim::OptimizerConfig;

@@ -8,28 +8,18 @@
 //! trajectory type and situation. Samples whose NLL is infinite (a zero-probability step) are
 //! counted and reported, never averaged in.
 
-use crate::baselines::{bc, ekf};
 use crate::config::RunConfig;
-use crate::data::dataset::Item;
-use crate::data::features::{input_channels, Normalisation};
+use crate::data::dataset::{Dataset, Item};
+use crate::data::features::Normalisation;
+use crate::data::sample::Sample;
+use crate::data::schema::Split;
 use crate::error::Result;
-use crate::mdp::{self, Policy};
+use crate::method::Method;
 use crate::metrics::{self, mean_ci, MeanCi, Nll, SampledMetrics};
-use crate::nn::{Network, NetworkKind};
-use crate::tensor::Tensor;
-use rayon::prelude::*;
+use crate::progress::Progress;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-
-/// A method to evaluate.
-pub enum Method<'a> {
-    /// A trained network (IRL reward or BC logits).
-    Network(&'a Network),
-    /// The uniform random policy.
-    Random,
-    /// The EKF with a bicycle model.
-    Ekf,
-}
+use std::path::Path;
 
 /// One sample's scores.
 #[derive(Clone, Debug, Serialize)]
@@ -50,36 +40,10 @@ pub struct SampleResult {
     pub mean_path: Option<SampledMetrics>,
 }
 
-fn label<T: Serialize>(v: &T) -> String {
-    serde_json::to_value(v).ok().and_then(|j| j.as_str().map(String::from)).unwrap_or_default()
-}
+/// Samples forecast together (one network batch).
+const BATCH: usize = 16;
 
-/// Policies of a network for a batch of items.
-fn network_policies(net: &Network, items: &[&Item], norm: &Normalisation, cfg: &RunConfig) -> Result<Vec<Policy>> {
-    let inputs: Vec<Tensor<f32>> = items
-        .par_iter()
-        .map(|it| input_channels(&it.sample, norm, &cfg.features).map(|(x, _)| x))
-        .collect::<Result<_>>()?;
-    let g = items[0].sample.grid();
-    let (c, hw) = (inputs[0].shape()[0], g.len());
-    let data: Vec<f32> = inputs.iter().flat_map(|t| t.data().iter().copied()).collect();
-    let out = net.predict(&Tensor::from_vec(&[items.len(), c, g.rows, g.cols], data)?)?;
-    let per = out.len() / items.len();
-    (0..items.len())
-        .into_par_iter()
-        .map(|i| {
-            let block = &out.data()[i * per..(i + 1) * per];
-            if net.config.kind == NetworkKind::BehaviourCloning {
-                bc::policy(g, block)
-            } else {
-                let reward: Vec<f64> = block[..hw].iter().map(|&v| v as f64).collect();
-                Ok(mdp::solve(g, &reward, &cfg.mdp.eval_vi(), cfg.mdp.eval_beta())?.1)
-            }
-        })
-        .collect()
-}
-
-/// Scores `method` on `items`; `seed` seeds the path sampler.
+/// Scores `method` on `items`; `seed` seeds the path sampler (one stream per sample).
 pub fn evaluate(
     method: &Method,
     items: &[Item],
@@ -88,52 +52,81 @@ pub fn evaluate(
     seed: u64,
 ) -> Result<Vec<SampleResult>> {
     let ev = &cfg.evaluate;
-    let refs: Vec<&Item> = items.iter().collect();
     let mut results = Vec::with_capacity(items.len());
-    for (chunk_index, chunk) in refs.chunks(16).enumerate() {
-        let policies: Vec<Vec<Policy>> = match method {
-            Method::Network(net) => network_policies(net, chunk, norm, cfg)?.into_iter().map(|p| vec![p]).collect(),
-            Method::Random => chunk.iter().map(|it| vec![Policy::uniform(it.sample.grid())]).collect(),
-            Method::Ekf => Vec::new(),
-        };
-        let scored: Vec<SampleResult> = chunk
-            .par_iter()
-            .enumerate()
-            .map(|(j, item)| {
-                let index = (chunk_index * 16 + j) as u64;
-                let future = &item.sample.future.cells;
-                let source = item.sample.source.display().to_string();
-                let mut rng = crate::rng::stream(seed, "evaluate-samples", index);
-                let (nll, sampled, mean_path) = match method {
-                    Method::Ekf => {
-                        let f = ekf::forecast(&item.sample, &ev.ekf)?;
-                        let nll = metrics::nll_seq(&f.policies, future, &source)?;
-                        let sampled = metrics::sampled_metrics(&f.policies, future, ev.samples, ev.k, &mut rng)?;
-                        (nll, sampled, Some(metrics::score_paths(&[f.mean_path], future, 1)))
-                    }
-                    _ => {
-                        let p = &policies[j];
-                        (
-                            metrics::nll_seq(p, future, &source)?,
-                            metrics::sampled_metrics(p, future, ev.samples, ev.k, &mut rng)?,
-                            None,
-                        )
-                    }
-                };
-                Ok(SampleResult {
-                    id: item.info.id.clone(),
-                    trajectory_type: label(&item.info.trajectory_type),
-                    situation: item.info.situation.as_ref().map(label),
-                    hausdorff: mean_path.map_or(sampled.hausdorff_mean, |m| m.hausdorff_mean),
-                    nll,
-                    sampled,
-                    mean_path,
-                })
+    for (chunk_index, chunk) in items.chunks(BATCH).enumerate() {
+        let samples: Vec<&Sample> = chunk.iter().map(|it| &it.sample).collect();
+        let scored = method.forecast(&samples, norm, cfg, |j, forecast| {
+            let item = &chunk[j];
+            let future = &item.sample.future.cells;
+            let source = item.sample.source.display().to_string();
+            let mut rng = crate::rng::stream(seed, "evaluate-samples", (chunk_index * BATCH + j) as u64);
+            let nll = metrics::nll_seq(&forecast.policies, future, &source)?;
+            let sampled = metrics::sampled_metrics(&forecast.policies, future, ev.samples, ev.k, &mut rng)?;
+            let mean_path = forecast.mean_path.map(|p| metrics::score_paths(&[p], future, 1));
+            Ok(SampleResult {
+                id: item.info.id.clone(),
+                trajectory_type: item.info.trajectory_type.name().to_string(),
+                situation: item.info.situation.map(|s| s.name().to_string()),
+                hausdorff: mean_path.map_or(sampled.hausdorff_mean, |m| m.hausdorff_mean),
+                nll,
+                sampled,
+                mean_path,
             })
-            .collect::<Result<_>>()?;
+        })?;
         results.extend(scored);
     }
     Ok(results)
+}
+
+/// `kinirl evaluate`: scores each method (a spec of [`Method::from_spec`]) on a split of the
+/// dataset in `data` and writes `table.md`, `samples.csv` (one line per method and sample) and
+/// `results.json` into `out`. Returns the table.
+pub fn evaluate_split(
+    data: &Path,
+    split: Split,
+    specs: &[String],
+    out: &Path,
+    cfg: &RunConfig,
+    seed: u64,
+) -> Result<String> {
+    let ds = Dataset::load(data, crate::data::sample::PathPolicy::Error)?;
+    let items = ds.split(split);
+    let mut reports = Vec::new();
+    let mut csv = String::from(
+        "method,id,trajectory_type,situation,nll,zero_probability_steps,hausdorff,ade,fde,min_ade,min_fde\n",
+    );
+    let mut progress = Progress::new("evaluate", specs.len() as u64);
+    for spec in specs {
+        let (name, method) = Method::from_spec(spec)?;
+        let results = evaluate(&method, items, &ds.norm, cfg, seed)?;
+        for r in &results {
+            csv.push_str(&format!(
+                "{name},{},{},{},{},{},{},{},{},{},{}\n",
+                r.id,
+                r.trajectory_type,
+                r.situation.clone().unwrap_or_default(),
+                r.nll.value,
+                r.nll.zero_probability_steps,
+                r.hausdorff,
+                r.sampled.ade,
+                r.sampled.fde,
+                r.sampled.min_ade_k,
+                r.sampled.min_fde_k
+            ));
+        }
+        reports.push(MethodReport::new(&name, &results));
+        progress.inc(1, &name);
+    }
+    progress.finish();
+    let table = markdown(&reports, &format!("{} split of {}", split.name(), data.display()));
+    crate::io::write_atomic(&out.join("table.md"), table.as_bytes())?;
+    crate::io::write_atomic(&out.join("samples.csv"), csv.as_bytes())?;
+    let json = serde_json::json!({
+        "data": data.display().to_string(), "split": split, "methods": specs, "config": cfg,
+        "code_version": crate::io::code_version(), "reports": reports,
+    });
+    crate::io::write_json_atomic(&out.join("results.json"), &json)?;
+    Ok(table)
 }
 
 /// Means and intervals of one group of samples.

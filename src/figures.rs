@@ -21,13 +21,16 @@
 use crate::config::RunConfig;
 use crate::data::dataset::{Dataset, Item};
 use crate::data::features::{input_channels, kinematics_only, Normalisation};
-use crate::data::sample::Sample;
-use crate::data::synthetic::{Situation, Split};
+use crate::data::sample::{PathPolicy, Sample};
+use crate::data::schema::{Situation, Split};
 use crate::error::{Error, Result};
-use crate::evaluate::Method;
-use crate::mdp::{self, svf, Grid, Policy};
+use crate::experiment::{runner, Experiment};
+use crate::irl;
+use crate::mdp::{svf, Grid, Policy};
+use crate::method::{Method, MethodKind};
 use crate::metrics::{mean_ci, MeanCi};
-use crate::nn::{Network, NetworkKind};
+use crate::nn::checkpoint::load_weights;
+use crate::nn::{Network, NetworkConfig};
 use crate::tensor::Tensor;
 use crate::viz::{draw_cells, heatmap, sample_rgb, Image, Scale};
 use serde::Serialize;
@@ -57,42 +60,28 @@ fn forecast_panel(svf: &[f64], g: Grid, past: &[(i64, i64)]) -> Image {
     panel(img)
 }
 
-/// A network's reward (or BC logits) and stage-one features for one input `[10, H, W]`.
-fn run_net(net: &Network, input: &Tensor<f32>) -> Result<(Vec<f32>, Tensor<f32>)> {
+/// A network's stage-one features for one input `[10, H, W]` (Figure 6).
+fn stage_one(net: &Network, input: &Tensor<f32>) -> Result<Tensor<f32>> {
     let mut tape = crate::autograd::Tape::<f32>::new();
     let params = net.record_params(&mut tape);
-    let shape = input.shape();
-    let x = tape.input(input.clone().reshape(&[1, shape[0], shape[1], shape[2]])?);
+    let x = tape.input(Tensor::stack([input])?);
     let f = net.forward(&mut tape, x, &params)?;
-    Ok((tape.value(f.output).data().to_vec(), tape.value(f.features).clone()))
+    Ok(tape.value(f.features).clone())
 }
 
-/// The policy of a reward network for an input.
-fn reward_policy(net: &Network, input: &Tensor<f32>, cfg: &RunConfig) -> Result<(Vec<f64>, Policy)> {
+/// The reward map and policy of the reward method `ours` for one input `[10, H, W]`.
+fn reward_policy(ours: &Method, input: &Tensor<f32>, cfg: &RunConfig) -> Result<(Vec<f64>, Policy)> {
     let g = Grid { rows: input.shape()[1], cols: input.shape()[2] };
-    let (out, _) = run_net(net, input)?;
-    let reward: Vec<f64> = out[..g.len()].iter().map(|&v| v as f64).collect();
-    let (_, p) = mdp::solve(g, &reward, &cfg.mdp.eval_vi(), cfg.mdp.eval_beta())?;
-    Ok((reward, p))
+    let (out, mut policies) = ours.run(&Tensor::stack([input])?, cfg)?;
+    Ok((irl::reward_map(g, out.data()), policies.remove(0)))
 }
 
 /// A method's forecast (expected visitation over the future's length) for one sample.
 fn forecast(method: &Method, sample: &Sample, norm: &Normalisation, cfg: &RunConfig) -> Result<Vec<f64>> {
-    let g = sample.grid();
     let fut = &sample.future.cells;
-    let policies = match method {
-        Method::Random => vec![Policy::uniform(g)],
-        Method::Ekf => crate::baselines::ekf::forecast(sample, &cfg.evaluate.ekf)?.policies,
-        Method::Network(net) => {
-            let (input, _) = input_channels(sample, norm, &cfg.features)?;
-            if net.config.kind == NetworkKind::BehaviourCloning {
-                vec![crate::baselines::bc::policy(g, &run_net(net, &input)?.0)?]
-            } else {
-                vec![reward_policy(net, &input, cfg)?.1]
-            }
-        }
-    };
-    svf::expected_svf_seq(&policies, fut[0], fut.len())
+    let mut svf =
+        method.forecast(&[sample], norm, cfg, |_, f| svf::expected_svf_seq(&f.policies, fut[0], fut.len()))?;
+    Ok(svf.remove(0))
 }
 
 /// The input with the velocity channels set to `speed` (m/s) along the past heading.
@@ -155,7 +144,7 @@ pub struct SpeedEffect {
     pub claim_holds: bool,
 }
 
-fn speed_pair(net: &Network, sample: &Sample, norm: &Normalisation, cfg: &RunConfig) -> Result<(Vec<Vec<f64>>, f64)> {
+fn speed_pair(ours: &Method, sample: &Sample, norm: &Normalisation, cfg: &RunConfig) -> Result<(Vec<Vec<f64>>, f64)> {
     let (input, _) = input_channels(sample, norm, &cfg.features)?;
     let hw = input.shape()[1] * input.shape()[2];
     let heading = (input.data()[7 * hw] as f64).atan2(input.data()[6 * hw] as f64);
@@ -167,7 +156,7 @@ fn speed_pair(net: &Network, sample: &Sample, norm: &Normalisation, cfg: &RunCon
     let svfs = SPEEDS
         .iter()
         .map(|&v| {
-            let (_, p) = reward_policy(net, &with_speed(&input, sample, v), cfg)?;
+            let (_, p) = reward_policy(ours, &with_speed(&input, sample, v), cfg)?;
             svf::expected_svf(&p, fut.cells[0], (v * duration).round() as usize + 1)
         })
         .collect::<Result<Vec<_>>>()?;
@@ -175,11 +164,11 @@ fn speed_pair(net: &Network, sample: &Sample, norm: &Normalisation, cfg: &RunCon
 }
 
 /// Figure 1 as a number over the given samples.
-pub fn speed_effect(net: &Network, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfig) -> Result<SpeedEffect> {
+pub fn speed_effect(ours: &Method, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfig) -> Result<SpeedEffect> {
     let mut slow = Vec::new();
     let mut fast = Vec::new();
     for s in samples {
-        let (svfs, heading) = speed_pair(net, s, norm, cfg)?;
+        let (svfs, heading) = speed_pair(ours, s, norm, cfg)?;
         slow.push(turning_share(&svfs[0], s.grid(), s.future.cells[0], heading));
         fast.push(turning_share(&svfs[1], s.grid(), s.future.cells[0], heading));
     }
@@ -195,11 +184,11 @@ pub fn speed_effect(net: &Network, samples: &[&Sample], norm: &Normalisation, cf
 }
 
 /// Rows of Figure 1: RGB with paths, forecast at 3 m/s, forecast at 9 m/s.
-fn fig1(net: &Network, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfig) -> Result<Image> {
+fn fig1(ours: &Method, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfig) -> Result<Image> {
     let mut panels = Vec::new();
     for s in samples {
         let g = s.grid();
-        let (svfs, _) = speed_pair(net, s, norm, cfg)?;
+        let (svfs, _) = speed_pair(ours, s, norm, cfg)?;
         panels.push(panel(sample_rgb(&s.feat, &s.past.cells, &s.future.cells)));
         for v in &svfs {
             panels.push(forecast_panel(v, g, &s.past.cells));
@@ -229,12 +218,12 @@ fn fig3(samples: &[&Sample], norm: &Normalisation, cfg: &RunConfig) -> Result<Im
 }
 
 /// Figure 6: RGB, then the eight stage-one maps with the largest spread.
-fn fig6(net: &Network, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfig) -> Result<Image> {
+fn fig6(ours: &Method, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfig) -> Result<Image> {
     let mut panels = Vec::new();
     for s in samples {
         let g = s.grid();
         let (input, _) = input_channels(s, norm, &cfg.features)?;
-        let (_, feats) = run_net(net, &input)?;
+        let feats = stage_one(ours.network()?, &input)?;
         let maps: Vec<Vec<f64>> = feats.data().chunks(g.len()).map(|c| c.iter().map(|&v| v as f64).collect()).collect();
         let mut order: Vec<usize> = (0..maps.len()).collect();
         let spread = |m: &Vec<f64>| {
@@ -252,7 +241,7 @@ fn fig6(net: &Network, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfi
 
 /// Figure 7: RGB; reward and forecast with the environment; reward and forecast from
 /// kinematics alone.
-fn fig7(net: &Network, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfig) -> Result<Image> {
+fn fig7(ours: &Method, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfig) -> Result<Image> {
     let mut panels = Vec::new();
     for s in samples {
         let g = s.grid();
@@ -262,7 +251,7 @@ fn fig7(net: &Network, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfi
         kinematics_only(&mut kin);
         panels.push(panel(sample_rgb(&s.feat, &s.past.cells, &s.future.cells)));
         for x in [&input, &kin] {
-            let (reward, p) = reward_policy(net, x, cfg)?;
+            let (reward, p) = reward_policy(ours, x, cfg)?;
             panels.push(map_panel(&reward, g, Scale::Auto));
             panels.push(forecast_panel(&svf::expected_svf(&p, fut[0], fut.len())?, g, &s.past.cells));
         }
@@ -271,12 +260,12 @@ fn fig7(net: &Network, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfi
 }
 
 /// Figure 4: for successive samples of one route, RGB, reward and forecast.
-fn fig4(net: &Network, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfig) -> Result<Image> {
+fn fig4(ours: &Method, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfig) -> Result<Image> {
     let mut panels = Vec::new();
     for s in samples {
         let g = s.grid();
         let (input, _) = input_channels(s, norm, &cfg.features)?;
-        let (reward, p) = reward_policy(net, &input, cfg)?;
+        let (reward, p) = reward_policy(ours, &input, cfg)?;
         let fut = &s.future.cells;
         panels.push(panel(sample_rgb(&s.feat, &s.past.cells, fut)));
         panels.push(map_panel(&reward, g, Scale::Auto));
@@ -314,15 +303,81 @@ fn pick(items: &[Item], pred: impl Fn(&Item) -> bool, n: usize) -> Vec<&Sample> 
     chosen.iter().step_by(step).take(n).map(|i| &i.sample).collect()
 }
 
-/// All figures on a synthetic dataset's test split. `methods` are shown in Figure 5; `ours` is
-/// the two-stage IRL network used for Figures 1, 4, 6 and 7.
-pub fn synthetic(
-    out: &Path,
-    data: &Dataset,
-    methods: &[(String, Method)],
-    ours: &Network,
-    cfg: &RunConfig,
-) -> Result<FigureReport> {
+/// `kinirl figures`: the figures on an experiment's synthetic data with its trained methods
+/// (under `out/synthetic/`, with the configuration of its `ours` run) and on the authors' two
+/// examples with their weights (under `out/authors/`; `reference` defaults to the reference
+/// folder when it is there, see [`crate::io::find_reference_dir`]), with `README.md` (the panels
+/// of each figure) and `figures.json`. Returns Figure 1 as sentences.
+pub fn write_figures(experiment: Option<&Path>, reference: Option<&Path>, out: &Path) -> Result<Vec<String>> {
+    let reference = reference.map(Path::to_path_buf).or_else(crate::io::find_reference_dir);
+    if experiment.is_none() && reference.is_none() {
+        return Err(Error::invalid("figures", "give --experiment, --reference, or both"));
+    }
+    let mut lines = Vec::new();
+    let mut summary = serde_json::Map::new();
+    let mut legend = String::from("# Figures\n\nPanels of each row, left to right:\n\n");
+    if let Some(path) = experiment {
+        let (exp, name) = Experiment::read(path)?;
+        let data = Dataset::load(&exp.dataset_dir(&name), PathPolicy::Error)?;
+        let finished = runner::finished_methods(&exp, &name, path)?;
+        let cfg = finished
+            .iter()
+            .find(|f| f.spec.kind == MethodKind::Ours)
+            .map(|f| f.run.config.clone())
+            .ok_or_else(|| Error::invalid("figures", "the experiment has no `ours` method"))?;
+        let methods: Vec<(String, Method)> = finished.into_iter().map(|f| (f.spec.name, f.method)).collect();
+        let report = synthetic(&out.join("synthetic"), &data, &methods, &cfg)?;
+        legend.push_str("## synthetic/\n\n");
+        for (f, p) in &report.panels {
+            legend.push_str(&format!("- `{f}`: {p}\n"));
+        }
+        if let Some(e) = &report.speed_effect {
+            lines.push(format!(
+                "Figure 1 (synthetic, {} junction samples): turning share {:.3} ± {:.3} at 3 m/s, {:.3} ± {:.3} at 9 m/s; difference {:.3} ± {:.3} ({})",
+                e.samples, e.slow.mean, e.slow.ci95, e.fast.mean, e.fast.ci95, e.difference.mean, e.difference.ci95,
+                if e.claim_holds { "slow > fast: the paper's claim holds" } else { "the paper's claim is not supported" }
+            ));
+        }
+        summary.insert("synthetic".into(), json(&report)?);
+    }
+    if let Some(r) = reference {
+        let ex = r.join("upstream-example");
+        let samples = ["demo_input.mat", "example_input_narrow_trail.mat"]
+            .iter()
+            .map(|f| Sample::read(&ex.join(f), PathPolicy::Error))
+            .collect::<Result<Vec<_>>>()?;
+        let norm = Normalisation::read(&ex.join("data_mean_std.mat"))?;
+        let ours = Method::trained(load_weights(&ex.join("example_weights6.34.pth"), &NetworkConfig::default())?);
+        let report = authors(&out.join("authors"), &samples, &norm, &ours, &RunConfig::default())?;
+        legend.push_str("\n## authors/ (the authors' two examples, their weights)\n\n");
+        for (f, p) in report.panels.iter().filter(|(f, _)| report.files.contains(f)) {
+            legend.push_str(&format!("- `{f}`: {p}\n"));
+        }
+        if let Some(e) = &report.speed_effect {
+            lines.push(format!(
+                "Figure 1 (authors' model, their 2 samples): turning share {:.3} at 3 m/s, {:.3} at 9 m/s",
+                e.slow.mean, e.fast.mean
+            ));
+        }
+        summary.insert("authors".into(), json(&report)?);
+    }
+    crate::io::write_atomic(&out.join("README.md"), legend.as_bytes())?;
+    crate::io::write_json_atomic(&out.join("figures.json"), &summary)?;
+    Ok(lines)
+}
+
+fn json(report: &FigureReport) -> Result<serde_json::Value> {
+    serde_json::to_value(report).map_err(|e| Error::invalid("figure report", e.to_string()))
+}
+
+/// All figures on a synthetic dataset's test split. `methods` are shown in Figure 5; the first
+/// `ours` among them (the two-stage IRL network) is used for Figures 1, 4, 6 and 7.
+pub fn synthetic(out: &Path, data: &Dataset, methods: &[(String, Method)], cfg: &RunConfig) -> Result<FigureReport> {
+    let ours = methods
+        .iter()
+        .map(|(_, m)| m)
+        .find(|m| m.kind() == MethodKind::Ours)
+        .ok_or_else(|| Error::invalid("figures", "the experiment has no `ours` method"))?;
     let test = data.split(Split::Test);
     if test.is_empty() {
         return Err(Error::invalid("figures", "the test split is empty"));
@@ -376,21 +431,21 @@ pub fn authors(
     out: &Path,
     samples: &[Sample],
     norm: &Normalisation,
-    net: &Network,
+    ours: &Method,
     cfg: &RunConfig,
 ) -> Result<FigureReport> {
     let refs: Vec<&Sample> = samples.iter().collect();
     let mut files = Vec::new();
     for (name, img) in [
-        ("fig1_speed.png", fig1(net, &refs, norm, cfg)?),
+        ("fig1_speed.png", fig1(ours, &refs, norm, cfg)?),
         ("fig3_inputs.png", fig3(&refs, norm, cfg)?),
-        ("fig6_features.png", fig6(net, &refs, norm, cfg)?),
-        ("fig7_kinematics.png", fig7(net, &refs, norm, cfg)?),
+        ("fig6_features.png", fig6(ours, &refs, norm, cfg)?),
+        ("fig7_kinematics.png", fig7(ours, &refs, norm, cfg)?),
     ] {
         img.save_png(&out.join(name))?;
         files.push(name.to_string());
     }
-    Ok(FigureReport { files, speed_effect: Some(speed_effect(net, &refs, norm, cfg)?), panels: panel_legend(&[]) })
+    Ok(FigureReport { files, speed_effect: Some(speed_effect(ours, &refs, norm, cfg)?), panels: panel_legend(&[]) })
 }
 
 fn panel_legend(methods: &[&str]) -> Vec<(String, String)> {

@@ -1,21 +1,27 @@
 //! `kinirl gradcheck`: the autodiff gradients of the real network under the real IRL objective,
 //! compared with central finite differences in `f64`.
 //!
-//! At a chosen training step the trainer's batch is taken, the max-ent seed
-//! `E[SVF] − SVF_demo` is computed at the current weights (as the trainer does), and with that
-//! seed held fixed the objective `L(θ) = Σ_s r_θ(s) · seed(s)` — the one whose gradient the
-//! trainer follows (see [`crate::irl`]) — is checked for a sample of elements of every
-//! parameter tensor, in double precision. The report gives, per layer, the worst error; the
+//! At a chosen training step the batch that training would see is taken, the max-ent seed
+//! `E[SVF] − SVF_demo` is computed at the current weights (as the training step does, without
+//! flushing tiny entries), and with that seed held fixed the objective
+//! `L(θ) = Σ_s r_θ(s) · seed(s)` — the one whose gradient training follows (see [`crate::irl`])
+//! — is checked for a sample of elements of every parameter tensor, in double precision. The report gives, per layer, the worst error; the
 //! check fails when any exceeds the tolerance. A backward rule can be broken on purpose
 //! ([`Fault`]) to see the check fail.
 
 use crate::autograd::gradcheck::{check, CheckOptions, Report};
 use crate::autograd::Fault;
+use crate::config::RunConfig;
+use crate::data::dataset::Dataset;
+use crate::data::sample::PathPolicy;
 use crate::error::{Error, Result};
-use crate::irl::irl_sample;
-use crate::mdp::Grid;
-use crate::train::{stack, Trainer};
+use crate::method::MethodKind;
+use crate::nn::{checkpoint, Network};
+use crate::train::batch::{stack, Batches};
+use crate::train::step::demonstrations;
 use serde::Serialize;
+use std::fmt;
+use std::path::Path;
 
 /// Settings of a gradient check.
 #[derive(Clone, Debug)]
@@ -51,25 +57,89 @@ pub struct LayerCheck {
     pub passed: bool,
 }
 
-/// Runs the check on a trainer's network and data.
-pub fn gradcheck(trainer: &mut Trainer, cfg: &GradcheckConfig) -> Result<(Vec<LayerCheck>, Report)> {
-    let mut batch = trainer.batch(cfg.step.max(1))?;
+/// What a gradient check found.
+#[derive(Clone, Debug)]
+pub struct GradcheckReport {
+    /// One line per parameter tensor.
+    pub layers: Vec<LayerCheck>,
+    /// Every checked element.
+    pub report: Report,
+    /// The tolerance used.
+    pub tolerance: f64,
+}
+
+impl GradcheckReport {
+    /// Parameter tensors beyond the tolerance.
+    pub fn failed(&self) -> usize {
+        self.layers.iter().filter(|l| !l.passed).count()
+    }
+
+    /// Whether every checked element is within the tolerance.
+    pub fn passed(&self) -> bool {
+        self.failed() == 0 && self.report.passed()
+    }
+}
+
+impl fmt::Display for GradcheckReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "{:<28} {:>7} {:>12} {:>12} {:>6}  result",
+            "parameter", "checked", "worst error", "max |grad|", "kinks"
+        )?;
+        for l in &self.layers {
+            writeln!(
+                f,
+                "{:<28} {:>7} {:>12.3e} {:>12.3e} {:>6}  {}",
+                l.name,
+                l.checked,
+                l.worst_error,
+                l.max_abs_grad,
+                l.kinks,
+                if l.passed { "ok" } else { "FAILED" }
+            )?;
+        }
+        write!(
+            f,
+            "worst error {:.3e} over {} elements (tolerance {:.1e}); {} straddled a ReLU kink at ε = 1e-6 and passed at 1e-8",
+            self.report.worst(),
+            self.report.entries.len(),
+            self.tolerance,
+            self.report.entries.iter().filter(|e| e.kink).count()
+        )
+    }
+}
+
+/// Checks the network of `checkpoint` (or, without one, a fresh `method` network initialised
+/// from `seed`) on the batch that training step `cfg.step` of a run on the dataset in `data`
+/// with settings `run` and `seed` would see.
+pub fn gradcheck(
+    data: &Path,
+    checkpoint: Option<&Path>,
+    method: MethodKind,
+    run: &RunConfig,
+    seed: u64,
+    cfg: &GradcheckConfig,
+) -> Result<GradcheckReport> {
+    run.validate()?;
+    let data = Dataset::load(data, PathPolicy::Error)?;
+    let net = match checkpoint {
+        Some(c) => checkpoint::load_model(c)?.0,
+        None => Network::new(method.network(&run.network)?, run.train.init, seed)?,
+    };
+    let step = cfg.step.max(1);
+    let mut batch = Batches::new(&data, run, seed).get(step)?;
     batch.truncate(cfg.samples.max(1));
     let x = stack(&batch)?;
-    let [n, _, rows, cols] = x.dims4("gradcheck")?;
-    let g = Grid { rows, cols };
-    let run = trainer.config().clone();
-    let net = trainer.net.clone();
+    let [_, _, rows, cols] = x.dims4("gradcheck")?;
+    let g = crate::mdp::Grid { rows, cols };
     if net.config.output_channels() != 1 {
         return Err(Error::invalid("gradcheck", "the IRL objective needs a reward network (ours or env_only)"));
     }
     let reward = net.predict(&x)?;
     let beta = run.mdp.softmax.beta_at(cfg.step);
-    let mut seed = Vec::with_capacity(n * g.len());
-    for (i, p) in batch.iter().enumerate() {
-        let r: Vec<f64> = reward.data()[i * g.len()..(i + 1) * g.len()].iter().map(|&v| v as f64).collect();
-        seed.extend(irl_sample(g, &r, &p.future, &run.mdp.train_vi(), beta, &p.source)?.seed());
-    }
+    let seed: Vec<f64> =
+        demonstrations(g, &reward, &batch, &run.mdp.train_vi(), beta)?.iter().flat_map(|d| d.seed()).collect();
     let seed = crate::Tensor::from_vec(reward.shape(), seed)?;
     let x64 = x.cast::<f64>();
     let params: Vec<crate::Tensor<f64>> = net.params.iter().map(|p| p.cast::<f64>()).collect();
@@ -108,5 +178,5 @@ pub fn gradcheck(trainer: &mut Trainer, cfg: &GradcheckConfig) -> Result<(Vec<La
             }
         })
         .collect();
-    Ok((layers, report))
+    Ok(GradcheckReport { layers, report, tolerance: cfg.tolerance })
 }

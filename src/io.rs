@@ -54,23 +54,33 @@ pub fn code_version() -> String {
     }
 }
 
+/// Where the authors' reference data folder should be: `KINIRL_REFERENCE_DIR`, or
+/// `../shared/reference` beside the crate.
+fn reference_location() -> std::path::PathBuf {
+    std::env::var_os("KINIRL_REFERENCE_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/reference")))
+}
+
+/// The authors' reference data folder (see [`reference_dir`]) when it is there.
+pub fn find_reference_dir() -> Option<std::path::PathBuf> {
+    let dir = reference_location();
+    (dir.join("upstream-example").is_dir() && dir.join("golden").is_dir()).then_some(dir)
+}
+
 /// The authors' reference data folder: `KINIRL_REFERENCE_DIR`, or `../shared/reference` beside
 /// the crate. `None` — after saying so loudly on stderr, naming `who` needed it — when it is
 /// absent, so that nothing that needs it passes in silence.
 pub fn reference_dir(who: &str) -> Option<std::path::PathBuf> {
-    let dir = std::env::var_os("KINIRL_REFERENCE_DIR")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/reference")));
-    if dir.join("upstream-example").is_dir() && dir.join("golden").is_dir() {
-        Some(dir)
-    } else {
+    let found = find_reference_dir();
+    if found.is_none() {
         eprintln!(
             "\n*** REFERENCE DATA MISSING: {} not found; `{who}` checked NOTHING. \
              Set KINIRL_REFERENCE_DIR to the authors' reference folder. ***\n",
-            dir.display()
+            reference_location().display()
         );
-        None
     }
+    found
 }
 
 #[cfg(test)]

@@ -19,6 +19,11 @@ use crate::mdp::grid::{Cell, Grid};
 use crate::mdp::{self, svf, Policy, ValueIterationConfig, ValueResult};
 use crate::metrics::{self, Nll};
 
+/// The reward map `r = f_θ(x)` of one sample's network output `[1, H, W]`, in `f64` for the MDP.
+pub fn reward_map(grid: Grid, output: &[f32]) -> Vec<f64> {
+    output[..grid.len()].iter().map(|&v| v as f64).collect()
+}
+
 /// Everything the IRL step computes for one demonstration.
 #[derive(Clone, Debug)]
 pub struct IrlSample {

@@ -17,6 +17,7 @@ pub mod inspect;
 pub mod io;
 pub mod irl;
 pub mod mdp;
+pub mod method;
 pub mod metrics;
 pub mod rng;
 pub mod simd;

@@ -1,14 +1,21 @@
-//! Inference on one sample: reward map, value iteration, policy, visitation forecast, and —
-//! when the sample has a future path — its NLL and sampled Hausdorff distance.
+//! Inference on one sample (`kinirl predict`): reward map, value iteration, policy, visitation
+//! forecast, and — when the sample has a future path — its NLL and sampled Hausdorff distance;
+//! written as `prediction.json` and PNG panels.
 
 use crate::data::features::{input_channels, FeatureConfig, Kinematics, Normalisation};
-use crate::data::sample::Sample;
-use crate::error::Result;
+use crate::data::sample::{PathPolicy, Sample};
+use crate::error::{Error, Result};
+use crate::irl;
 use crate::mdp::{self, svf, Policy, ValueIterationConfig, ValueResult};
+use crate::method::{self, Objective};
 use crate::metrics::{self, Nll, SampledMetrics};
-use crate::nn::Network;
+use crate::nn::checkpoint::load_weights;
+use crate::nn::{Network, NetworkConfig};
 use crate::tensor::Tensor;
+use crate::viz::{heatmap, sample_rgb, Image, Scale};
 use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::Path;
 
 /// Settings of a prediction.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -69,13 +76,18 @@ pub struct Prediction {
     pub sampled: Option<SampledMetrics>,
 }
 
-/// Runs the network and the MDP on one sample.
+/// Runs a reward network and the MDP on one sample.
 pub fn predict(net: &Network, sample: &Sample, norm: &Normalisation, cfg: &PredictConfig) -> Result<Prediction> {
     let g = sample.grid();
+    if net.config.output_channels() != 1 {
+        return Err(Error::invalid("predict", "needs a reward network (ours or env_only)"));
+    }
     let (input, kinematics) = input_channels(sample, norm, &cfg.features)?;
     let batch = input.clone().reshape(&[1, input.shape()[0], g.rows, g.cols])?;
-    let reward: Vec<f64> = net.predict(&batch)?.data().iter().map(|&v| v as f64).collect();
-    let (value, policy) = mdp::solve(g, &reward, &cfg.value_iteration, cfg.beta)?;
+    let (out, mut solved) = method::solve(net, Objective::MaxEntIrl, &batch, &cfg.value_iteration, cfg.beta)?;
+    let reward = irl::reward_map(g, out.data());
+    let method::Solution { policy, value } = solved.remove(0);
+    let value = value.expect("max-ent IRL solves the reward map");
     let future = &sample.future.cells;
     let (start, horizon) = match future.first() {
         Some(&s) => (s, future.len()),
@@ -93,4 +105,67 @@ pub fn predict(net: &Network, sample: &Sample, norm: &Normalisation, cfg: &Predi
         )
     };
     Ok(Prediction { input, kinematics, reward, value, policy, svf, horizon, nll, sampled })
+}
+
+impl fmt::Display for Prediction {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let k = &self.kinematics;
+        writeln!(f, "kappa {:.6}  vx {:.4}  vy {:.4}", k.kappa, k.vx, k.vy)?;
+        write!(f, "value iteration: {} sweeps, residual {:.2e}", self.value.iterations, self.value.residual)?;
+        if let (Some(nll), Some(h)) = (self.nll, self.sampled) {
+            write!(
+                f,
+                "\nNLL {:.6} ({} transitions, {} zero-probability steps)",
+                nll.value, nll.transitions, nll.zero_probability_steps
+            )?;
+            write!(f, "\nHausdorff {:.4} ± {:.4} over {} sampled paths", h.hausdorff_mean, h.hausdorff_std, h.samples)?;
+        }
+        Ok(())
+    }
+}
+
+/// `kinirl predict`: predicts the sample file `sample` with `weights` (a kinirl checkpoint or the
+/// authors' `.pth`) and the normalisation file `mean_std`, and writes `prediction.json` (settings,
+/// kinematics, value iteration, metrics, and the reward, value and visitation maps) and the
+/// panels `reward.png`, `value.png`, `svf.png`, `sample.png` and `overview.png` into `out`.
+pub fn predict_files(
+    sample: &Path,
+    weights: &Path,
+    mean_std: &Path,
+    out: &Path,
+    cfg: &PredictConfig,
+    paths: PathPolicy,
+) -> Result<Prediction> {
+    let s = Sample::read(sample, paths)?;
+    let norm = Normalisation::read(mean_std)?;
+    let net = load_weights(weights, &NetworkConfig::default())?;
+    let p = predict(&net, &s, &norm, cfg)?;
+    let g = s.grid();
+    let json = serde_json::json!({
+        "sample": sample.display().to_string(),
+        "weights": weights.display().to_string(),
+        "config": cfg,
+        "code_version": crate::io::code_version(),
+        "kinematics": p.kinematics,
+        "value_iteration": { "iterations": p.value.iterations, "residual": p.value.residual, "converged": p.value.converged },
+        "horizon": p.horizon,
+        "nll": p.nll,
+        "sampled": p.sampled,
+        "reward": g.rows_json(&p.reward),
+        "value": g.rows_json(&p.value.value),
+        "svf": g.rows_json(&p.svf),
+    });
+    crate::io::write_json_atomic(&out.join("prediction.json"), &json)?;
+    let panels = [
+        ("reward.png", heatmap(&p.reward, g.rows, g.cols, Scale::Auto)),
+        ("value.png", heatmap(&p.value.value, g.rows, g.cols, Scale::Auto)),
+        ("svf.png", heatmap(&p.svf, g.rows, g.cols, Scale::Log(1e-3))),
+        ("sample.png", sample_rgb(&s.feat, &s.past.cells, &s.future.cells)),
+    ];
+    for (name, img) in &panels {
+        img.upscale(4).save_png(&out.join(name))?;
+    }
+    let all: Vec<Image> = panels.iter().map(|(_, i)| i.upscale(4)).collect();
+    Image::grid(&all, 4, 8).save_png(&out.join("overview.png"))?;
+    Ok(p)
 }

@@ -6,16 +6,20 @@
 //! time for its constant shows which channels carry the effect.
 
 use crate::config::RunConfig;
-use crate::data::dataset::Item;
+use crate::data::dataset::{Dataset, Item};
 use crate::data::features::{input_channels, Normalisation, KINEMATICS_ONLY_ENV};
-use crate::data::sample::ENV_CHANNELS;
-use crate::error::Result;
-use crate::mdp;
+use crate::data::sample::{PathPolicy, ENV_CHANNELS};
+use crate::data::schema::Split;
+use crate::error::{Error, Result};
+use crate::method::Method;
 use crate::metrics::{self, mean_ci, MeanCi};
-use crate::nn::Network;
+use crate::nn::checkpoint::load_weights;
+use crate::nn::NetworkConfig;
 use crate::tensor::Tensor;
 use rayon::prelude::*;
 use serde::Serialize;
+use std::fmt;
+use std::path::Path;
 
 /// Mean NLL of one input variant and its paired difference to the full input.
 #[derive(Clone, Debug, Serialize)]
@@ -48,7 +52,7 @@ type Edit = Box<dyn Fn(&mut Tensor<f32>) + Sync>;
 
 /// NLL of each item for inputs transformed by `edit`.
 fn nlls(
-    net: &Network,
+    method: &Method,
     items: &[Item],
     norm: &Normalisation,
     cfg: &RunConfig,
@@ -59,11 +63,8 @@ fn nlls(
         .map(|it| {
             let (mut x, _) = input_channels(&it.sample, norm, &cfg.features)?;
             edit(&mut x);
-            let g = it.sample.grid();
-            let batch = x.reshape(&[1, 10, g.rows, g.cols])?;
-            let reward: Vec<f64> = net.predict(&batch)?.data().iter().map(|&v| v as f64).collect();
-            let (_, p) = mdp::solve(g, &reward, &cfg.mdp.eval_vi(), cfg.mdp.eval_beta())?;
-            Ok(metrics::nll(&p, &it.sample.future.cells, &it.sample.source.display().to_string())?.value)
+            let (_, policies) = method.run(&Tensor::stack([&x])?, cfg)?;
+            Ok(metrics::nll(&policies[0], &it.sample.future.cells, &it.sample.source.display().to_string())?.value)
         })
         .collect()
 }
@@ -74,8 +75,8 @@ fn set_channel(x: &mut Tensor<f32>, c: usize, v: f32) {
 }
 
 /// Scores `items` with and without their environment channels.
-pub fn realism(net: &Network, items: &[Item], norm: &Normalisation, cfg: &RunConfig) -> Result<Realism> {
-    let full = nlls(net, items, norm, cfg, &|_| {})?;
+pub fn realism(method: &Method, items: &[Item], norm: &Normalisation, cfg: &RunConfig) -> Result<Realism> {
+    let full = nlls(method, items, norm, cfg, &|_| {})?;
     let uniform: Vec<f64> = items.iter().map(|it| crate::evaluate::uniform_nll(it.sample.future.cells.len())).collect();
     let mut variants = Vec::new();
     let names = ["max height", "height variance", "red", "green", "blue"];
@@ -89,7 +90,7 @@ pub fn realism(net: &Network, items: &[Item], norm: &Normalisation, cfg: &RunCon
     }
     let mut kinematics_alone = Vec::new();
     for (name, edit) in &edits {
-        let v = nlls(net, items, norm, cfg, edit.as_ref())?;
+        let v = nlls(method, items, norm, cfg, edit.as_ref())?;
         if kinematics_alone.is_empty() {
             kinematics_alone = v.clone();
         }
@@ -97,16 +98,46 @@ pub fn realism(net: &Network, items: &[Item], norm: &Normalisation, cfg: &RunCon
         variants.push(Variant { name: name.clone(), nll: mean_ci(&v), minus_full: mean_ci(&diff) });
     }
     let mut by_situation = Vec::new();
-    let mut labels: Vec<String> =
-        items.iter().filter_map(|i| i.info.situation.map(|s| format!("{s:?}").to_lowercase())).collect();
+    let mut labels: Vec<&str> = items.iter().filter_map(|i| i.info.situation.map(|s| s.name())).collect();
     labels.sort();
     labels.dedup();
     for label in labels {
-        let idx: Vec<usize> = (0..items.len())
-            .filter(|&i| items[i].info.situation.map(|s| format!("{s:?}").to_lowercase()) == Some(label.clone()))
-            .collect();
+        let idx: Vec<usize> =
+            (0..items.len()).filter(|&i| items[i].info.situation.map(|s| s.name()) == Some(label)).collect();
         let pick = |v: &[f64]| mean_ci(&idx.iter().map(|&i| v[i]).collect::<Vec<_>>());
-        by_situation.push((label, pick(&full), pick(&kinematics_alone)));
+        by_situation.push((label.to_string(), pick(&full), pick(&kinematics_alone)));
     }
     Ok(Realism { samples: items.len(), uniform_nll: mean_ci(&uniform), full: mean_ci(&full), variants, by_situation })
+}
+
+impl fmt::Display for Realism {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let d = |m: &MeanCi| m.display(3);
+        write!(f, "  uniform policy               NLL {}", d(&self.uniform_nll))?;
+        write!(f, "\n  with every channel           NLL {}", d(&self.full))?;
+        for v in &self.variants {
+            write!(f, "\n  {:<32} NLL {}   minus full {}", v.name, d(&v.nll), d(&v.minus_full))?;
+        }
+        for (label, full, kin) in &self.by_situation {
+            write!(f, "\n  {label:<12} with every channel {}   kinematics alone {}", d(full), d(kin))?;
+        }
+        Ok(())
+    }
+}
+
+/// `kinirl realism`: the authors' published model (`weights`, by default theirs in the
+/// reference folder, see [`crate::io::find_reference_dir`]) on one split of the dataset in `data`,
+/// with its own normalisation; writes `realism.json` into `data`.
+pub fn realism_of_dataset(data: &Path, weights: Option<&Path>, split: Split) -> Result<Realism> {
+    let weights = match weights {
+        Some(w) => w.to_path_buf(),
+        None => crate::io::find_reference_dir()
+            .ok_or_else(|| Error::invalid("realism", "the authors' reference folder is not at hand: give --weights"))?
+            .join("upstream-example/example_weights6.34.pth"),
+    };
+    let ds = Dataset::load(data, PathPolicy::Error)?;
+    let method = Method::trained(load_weights(&weights, &NetworkConfig::default())?);
+    let r = realism(&method, ds.split(split), &ds.norm, &RunConfig::default())?;
+    crate::io::write_json_atomic(&data.join("realism.json"), &r)?;
+    Ok(r)
 }

@@ -127,6 +127,23 @@ impl<T: Float> Tensor<T> {
         Ok(Tensor { shape: shape.to_vec(), data })
     }
 
+    /// Stacks tensors of one shape `S` along a new first axis into `[len, S…]` (a batch).
+    pub fn stack<'a>(items: impl IntoIterator<Item = &'a Tensor<T>>) -> Result<Self> {
+        let mut items = items.into_iter().peekable();
+        let first = items.peek().ok_or_else(|| Error::shape("Tensor::stack", &[], "nothing to stack"))?;
+        let shape = first.shape.clone();
+        let mut data = Vec::new();
+        let mut n = 0;
+        for t in items {
+            t.expect_shape("Tensor::stack", &shape)?;
+            data.extend_from_slice(&t.data);
+            n += 1;
+        }
+        let mut stacked = vec![n];
+        stacked.extend(shape);
+        Tensor::from_vec(&stacked, data)
+    }
+
     /// The shape.
     pub fn shape(&self) -> &[usize] {
         &self.shape
@@ -232,6 +249,16 @@ mod tests {
         assert!(Tensor::<f32>::from_vec(&[2, 3], vec![0.0; 6]).is_ok());
         let err = Tensor::<f32>::from_vec(&[2, 3], vec![0.0; 5]).unwrap_err();
         assert!(err.to_string().contains("Tensor::from_vec"), "{err}");
+    }
+
+    #[test]
+    fn stack_adds_a_batch_axis_and_checks_shapes() {
+        let a = Tensor::<f32>::from_vec(&[2], vec![1.0, 2.0]).unwrap();
+        let b = Tensor::<f32>::from_vec(&[2], vec![3.0, 4.0]).unwrap();
+        let s = Tensor::stack([&a, &b]).unwrap();
+        assert_eq!((s.shape(), s.data()), (&[2, 2][..], &[1.0, 2.0, 3.0, 4.0][..]));
+        assert!(Tensor::stack([&a, &Tensor::zeros(&[3])]).is_err());
+        assert!(Tensor::<f32>::stack([]).is_err());
     }
 
     #[test]

@@ -41,13 +41,9 @@ impl TraceConfig {
     }
 }
 
-fn grid_json(values: &[f64], g: Grid) -> serde_json::Value {
-    serde_json::Value::Array(values.chunks(g.cols).map(|row| serde_json::json!(row)).collect())
-}
-
 /// Writes a map as `<name>.json` and `<name>.png` (upscaled ×4).
 pub fn write_map(dir: &Path, name: &str, values: &[f64], g: Grid, scale: Scale) -> Result<()> {
-    crate::io::write_json_atomic(&dir.join(format!("{name}.json")), &grid_json(values, g))?;
+    crate::io::write_json_atomic(&dir.join(format!("{name}.json")), &g.rows_json(values))?;
     heatmap(values, g.rows, g.cols, scale).upscale(4).save_png(&dir.join(format!("{name}.png")))
 }
 

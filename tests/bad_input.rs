@@ -3,7 +3,6 @@
 
 use kinirl::data::features::{input_channels, FeatureConfig, NanPolicy, Normalisation};
 use kinirl::data::sample::{PathPolicy, Sample, TimedPath};
-use kinirl::mdp::Grid;
 use kinirl::Tensor;
 use std::process::Command;
 
@@ -31,9 +30,9 @@ fn a_path_that_skips_a_cell_names_the_file_and_index_and_can_be_repaired() {
     let past: Vec<(i64, i64)> = (30..40).map(|x| (x, 40)).collect();
     let path = temp("gap.mat");
     sample_with(past, future).write(&path).unwrap();
-    let e = Sample::read(&path, Grid::square(80), PathPolicy::Error).unwrap_err().to_string();
+    let e = Sample::read(&path, PathPolicy::Error).unwrap_err().to_string();
     assert!(e.contains("gap.mat") && e.contains("future_traj") && e.contains("index 2"), "{e}");
-    let fixed = Sample::read(&path, Grid::square(80), PathPolicy::Repair).unwrap();
+    let fixed = Sample::read(&path, PathPolicy::Repair).unwrap();
     assert_eq!(fixed.future.cells, vec![(40, 40), (40, 41), (40, 42), (40, 43), (41, 43)]);
 }
 

@@ -14,7 +14,7 @@ fn input_channels_match_the_golden_file() {
     let Some(dir) = common::reference_dir("input_channels_match_the_golden_file") else { return };
     let golden = common::golden(&dir);
     let ex = dir.join("upstream-example");
-    let sample = Sample::read(&ex.join("demo_input.mat"), Grid::square(80), PathPolicy::Error).unwrap();
+    let sample = Sample::read(&ex.join("demo_input.mat"), PathPolicy::Error).unwrap();
     let norm = Normalisation::read(&ex.join("data_mean_std.mat")).unwrap();
     let (input, kin) = input_channels(&sample, &norm, &FeatureConfig::default()).unwrap();
     let want = common::flat(&golden["input_channels"]);
@@ -47,8 +47,9 @@ fn value_policy_svf_nll_and_hausdorff_match_the_golden_file_from_its_reward() {
     use kinirl::mdp::{svf, value_iteration, Policy};
     let Some(dir) = common::reference_dir("value_policy_svf_nll_and_hausdorff_match") else { return };
     let golden = common::golden(&dir);
-    let g = Grid::square(80);
-    let sample = Sample::read(&dir.join("upstream-example/demo_input.mat"), g, PathPolicy::Error).unwrap();
+    let sample = Sample::read(&dir.join("upstream-example/demo_input.mat"), PathPolicy::Error).unwrap();
+    let g = sample.grid();
+    assert_eq!(g, Grid::square(80));
     let reward = common::flat(&golden["reward"]);
     let v = value_iteration(g, &reward, &golden_vi(), 20.0).unwrap();
     assert!(v.converged);

@@ -3,10 +3,9 @@
 //! layout, and byte-identical output whatever the thread count.
 
 use kinirl::data::mat::MatFile;
+use kinirl::data::schema::{Manifest, Situation, Split, TrajectoryType};
 use kinirl::data::synthetic::stats::REAL_MEAN_STD;
-use kinirl::data::synthetic::{
-    dataset_stats, generate, write_preview, DatasetStats, GeneratorConfig, Manifest, Situation, Split, TrajectoryType,
-};
+use kinirl::data::synthetic::{dataset_stats, generate, write_preview, DatasetStats, GeneratorConfig};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 

@@ -5,9 +5,9 @@
 use kinirl::config::RunConfig;
 use kinirl::data::dataset::Dataset;
 use kinirl::data::sample::PathPolicy;
-use kinirl::data::synthetic::{generate, GeneratorConfig, Split};
-use kinirl::mdp::Grid;
-use kinirl::nn::NetworkConfig;
+use kinirl::data::schema::Split;
+use kinirl::data::synthetic::{generate, GeneratorConfig};
+use kinirl::method::MethodKind;
 use kinirl::train::Trainer;
 use std::path::PathBuf;
 use std::sync::OnceLock;
@@ -18,7 +18,7 @@ fn dataset() -> &'static (PathBuf, Dataset) {
         let dir = std::env::temp_dir().join(format!("kinirl-training-test-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         generate(&dir, &GeneratorConfig { samples: 200, ..GeneratorConfig::default() }, 5, &|_, _| {}).unwrap();
-        let data = Dataset::load(&dir, Grid::square(80), PathPolicy::Error).unwrap();
+        let data = Dataset::load(&dir, PathPolicy::Error).unwrap();
         (dir, data)
     })
 }
@@ -36,7 +36,7 @@ fn config(steps: u64) -> RunConfig {
 fn validation_nll_falls_below_the_uniform_policy() {
     let (dir, data) = dataset();
     let out = dir.join("run-e2e");
-    let mut trainer = Trainer::new(data, NetworkConfig::default(), config(60), 0, &out, serde_json::json!({})).unwrap();
+    let mut trainer = Trainer::new(data, MethodKind::Ours, config(60), 0, &out, serde_json::json!({})).unwrap();
     let before = trainer.evaluate_nll(Split::Val).unwrap();
     let summary = trainer.run("test").unwrap();
     let val = data.split(Split::Val);
@@ -58,8 +58,8 @@ fn same_seed_same_parameters_whatever_the_thread_count_and_after_resume() {
         let out = dir.join(name);
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| {
-            let mut t =
-                Trainer::new(data, NetworkConfig::default(), config(steps), 7, &out, serde_json::json!({})).unwrap();
+            let mut t = Trainer::new(data, MethodKind::Ours, config(steps), 7, &out, serde_json::json!({})).unwrap();
+            t.resume().unwrap();
             t.run("test").unwrap();
             t.net.params.clone()
         })

@@ -1,6 +1,6 @@
-//! The paper's baselines: an EKF with a kinematic bicycle model, behaviour cloning, and the
-//! random policy. (Deep IRL without kinematics is the IRL trainer with the environment-only
-//! network, see [`crate::nn::NetworkKind::EnvOnly`].)
+//! The paper's baselines: an EKF with a kinematic bicycle model and behaviour cloning. (The
+//! random policy is [`crate::mdp::Policy::uniform`]; deep IRL without kinematics is max-ent IRL
+//! with the environment-only network; see [`crate::method::MethodKind`].)
 
 pub mod bc;
 pub mod ekf;

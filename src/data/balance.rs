@@ -6,7 +6,7 @@
 //! samples are taken in a shuffled order and reshuffled when exhausted, so no sample repeats
 //! before every sample of its type has been used. Without balancing an epoch is a permutation.
 
-use super::synthetic::TrajectoryType;
+use super::schema::TrajectoryType;
 use rand::seq::SliceRandom;
 use rand::Rng;
 

@@ -1,9 +1,12 @@
-//! Data: the authors' MAT format, samples, the feature pipeline, the synthetic benchmark.
+//! Data: the authors' MAT format, samples, the dataset schema, the feature pipeline, the
+//! synthetic benchmark.
 
 pub mod augment;
 pub mod balance;
 pub mod dataset;
 pub mod features;
 pub mod mat;
+pub mod moments;
 pub mod sample;
+pub mod schema;
 pub mod synthetic;

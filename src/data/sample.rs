@@ -92,10 +92,14 @@ fn read_path(mat: &MatFile, name: &str, grid: Grid, policy: PathPolicy) -> Resul
 }
 
 impl Sample {
-    /// Reads a sample file; `grid` gives the expected map size.
-    pub fn read(path: &Path, grid: Grid, policy: PathPolicy) -> Result<Sample> {
+    /// Reads a sample file; its grid is the size of its `feat` maps.
+    pub fn read(path: &Path, policy: PathPolicy) -> Result<Sample> {
         let mat = MatFile::read(path)?;
-        let feat = mat.get_shaped("feat", &[ENV_CHANNELS, grid.rows, grid.cols])?;
+        let feat = mat.get_shaped("feat", &[ENV_CHANNELS, usize::MAX, usize::MAX])?;
+        let grid = Grid { rows: feat.dims[1], cols: feat.dims[2] };
+        if grid.is_empty() {
+            return Err(Error::format(path, "variable `feat`", format!("an empty map, dims {:?}", feat.dims)));
+        }
         let feat = Tensor::from_vec(&[ENV_CHANNELS, grid.rows, grid.cols], feat.to_f32_vec())?;
         let past = read_path(&mat, "past_traj", grid, policy)?;
         let future = read_path(&mat, "future_traj", grid, policy)?;

@@ -24,33 +24,11 @@ pub mod table;
 use crate::config::{from_json_value, RunConfig};
 use crate::data::synthetic::GeneratorConfig;
 use crate::error::{Error, Result};
+use crate::method::MethodKind;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-
-/// A method of an experiment.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum MethodKind {
-    /// Deep max-ent IRL with the two-stage network (the paper's method).
-    Ours,
-    /// Deep max-ent IRL with the environment-only network.
-    EnvOnly,
-    /// Behaviour cloning with the two-stage network.
-    Bc,
-    /// The uniform random policy.
-    Random,
-    /// The EKF with a kinematic bicycle model.
-    Ekf,
-}
-
-impl MethodKind {
-    /// Whether the method trains a network.
-    pub fn trains(self) -> bool {
-        matches!(self, MethodKind::Ours | MethodKind::EnvOnly | MethodKind::Bc)
-    }
-}
 
 /// One row of the table.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -273,19 +251,10 @@ impl Experiment {
                 for method in &self.methods {
                     // What the run depends on: trained methods use everything, the EKF and the
                     // random policy only the evaluation settings.
-                    let relevant = if method.kind.trains() {
-                        full.clone()
-                    } else {
-                        let mut e = full["evaluate"].clone();
-                        if method.kind == MethodKind::Random {
-                            e.as_object_mut().map(|o| o.remove("ekf"));
-                        }
-                        e
-                    };
+                    let relevant = method.kind.relevant_config(&full);
                     let key = serde_json::json!({ "kind": method.kind, "dataset": dataset_id, "seed": seed, "config": relevant });
                     let hash = hash_of(&key);
-                    let kind = serde_json::to_value(method.kind).expect("serialisable");
-                    let id = format!("{}-{}", kind.as_str().unwrap_or("method"), &hash[..12]);
+                    let id = format!("{}-{}", method.kind.name(), &hash[..12]);
                     // Keep only the sweep keys the run depends on in its point.
                     let point_used: BTreeMap<String, Value> = point
                         .iter()
@@ -334,6 +303,78 @@ mod tests {
         // Planning is deterministic.
         let again = e.plan(Path::new("e.json")).unwrap();
         assert_eq!(plan.iter().map(|r| &r.id).collect::<Vec<_>>(), again.iter().map(|r| &r.id).collect::<Vec<_>>());
+    }
+
+    /// The tables of `docs/EXPERIMENTS.md`: per heading (without backticks), each row's keys
+    /// and default cell.
+    fn doc_tables(doc: &str) -> BTreeMap<String, Vec<(Vec<String>, String)>> {
+        let mut tables: BTreeMap<String, Vec<(Vec<String>, String)>> = BTreeMap::new();
+        let mut heading = String::new();
+        for line in doc.lines() {
+            if let Some(h) = line.strip_prefix("### ").or_else(|| line.strip_prefix("## ")) {
+                heading = h.replace('`', "");
+            } else if line.starts_with("| `") {
+                let cells: Vec<&str> = line.trim_matches('|').split(" | ").map(str::trim).collect();
+                let keys = cells[0].split(", ").map(|k| k.trim_matches('`').to_string()).collect();
+                tables.entry(heading.clone()).or_default().push((keys, cells[1].to_string()));
+            }
+        }
+        tables
+    }
+
+    /// Equal as JSON, numbers compared as `f64` (the docs write `20` for `20.0`).
+    fn same(a: &Value, b: &Value) -> bool {
+        match (a, b) {
+            (Value::Number(x), Value::Number(y)) => x.as_f64() == y.as_f64(),
+            (Value::Array(x), Value::Array(y)) => x.len() == y.len() && x.iter().zip(y).all(|(a, b)| same(a, b)),
+            (Value::Object(x), Value::Object(y)) => {
+                x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| same(v, w)))
+            }
+            _ => a == b,
+        }
+    }
+
+    /// One source of truth for defaults: every default written in the tables of
+    /// `docs/EXPERIMENTS.md` is the `Default` implementation's, and every setting of the run
+    /// configuration has a row.
+    #[test]
+    fn documented_defaults_are_the_default_impls() {
+        let tables = doc_tables(include_str!("../../docs/EXPERIMENTS.md"));
+        let exp = serde_json::to_value(exp(serde_json::json!({"dataset": {}, "methods": []}))).unwrap();
+        let run = serde_json::to_value(RunConfig::default()).unwrap();
+        let mut sections: Vec<(String, &Value, bool)> = vec![("Top level".into(), &exp, false)];
+        sections.push(("dataset".into(), &exp["dataset"], false));
+        for (name, section) in run.as_object().unwrap() {
+            sections.push((name.clone(), section, true));
+        }
+        sections.push(("evaluate.ekf".into(), &run["evaluate"]["ekf"], true));
+        let mut checked = 0;
+        for (heading, defaults, complete) in sections {
+            let rows = tables.get(&heading).unwrap_or_else(|| panic!("docs/EXPERIMENTS.md has no `{heading}` table"));
+            let mut documented = std::collections::BTreeSet::new();
+            for (keys, cell) in rows {
+                documented.extend(keys.iter().cloned());
+                let values: Vec<&str> = if keys.len() == 1 { vec![cell.as_str()] } else { cell.split(", ").collect() };
+                for (key, text) in keys.iter().zip(&values) {
+                    let Ok(doc) = serde_json::from_str::<Value>(text.trim_matches('`')) else { continue };
+                    let want = &defaults[key.as_str()];
+                    assert!(
+                        same(&doc, want),
+                        "docs/EXPERIMENTS.md: `{heading}.{key}` is documented as {doc}, its default is {want}"
+                    );
+                    checked += 1;
+                }
+            }
+            if complete {
+                for key in defaults.as_object().unwrap().keys() {
+                    // The network's kind is the method's (the docs say so below the table).
+                    if !(heading == "network" && key == "kind") {
+                        assert!(documented.contains(key), "docs/EXPERIMENTS.md does not document `{heading}.{key}`");
+                    }
+                }
+            }
+        }
+        assert!(checked >= 40, "only {checked} documented defaults were compared");
     }
 
     #[test]

@@ -12,17 +12,16 @@
 //! ablations' common baseline, for one) is copied from there instead of being recomputed, and
 //! its `run.json` records where it came from.
 
-use super::{Experiment, MethodKind, RunPlan};
+use super::{Experiment, MethodSpec, RunPlan};
 use crate::data::dataset::Dataset;
 use crate::data::sample::PathPolicy;
-use crate::data::synthetic::{self, Manifest};
+use crate::data::schema::Manifest;
+use crate::data::synthetic;
 use crate::error::{Error, Result};
-use crate::evaluate::{evaluate, Method, MethodReport, SampleResult};
-use crate::mdp::Grid;
-use crate::nn::checkpoint;
-use crate::nn::{NetworkConfig, NetworkKind};
+use crate::evaluate::{evaluate, MethodReport, SampleResult};
+use crate::method::{Method, MethodKind};
 use crate::progress::Progress;
-use crate::train::{TrainSummary, Trainer};
+use crate::train::{self, TrainSummary, Trainer};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -102,13 +101,14 @@ pub fn generate_with_progress(dir: &Path, cfg: &synthetic::GeneratorConfig, seed
     Ok(manifest)
 }
 
-fn network_of(kind: MethodKind, base: &NetworkConfig) -> NetworkConfig {
-    let kind = match kind {
-        MethodKind::Ours => NetworkKind::TwoStage,
-        MethodKind::EnvOnly => NetworkKind::EnvOnly,
-        _ => NetworkKind::BehaviourCloning,
-    };
-    NetworkConfig { kind, ..base.clone() }
+/// The directory of a run.
+fn run_dir(out: &Path, plan: &RunPlan) -> PathBuf {
+    out.join("runs").join(&plan.id)
+}
+
+/// Where a run trains (its checkpoints and step log).
+fn train_dir(out: &Path, plan: &RunPlan) -> PathBuf {
+    run_dir(out, plan).join("train")
 }
 
 /// Which finished results count as done.
@@ -128,7 +128,7 @@ pub fn is_done(out: &Path, plan: &RunPlan, reuse: Reuse) -> bool {
 
 /// The result of a run, if it exists for the run's hash.
 pub fn read_result(out: &Path, plan: &RunPlan) -> Option<RunResult> {
-    let path = out.join("runs").join(&plan.id).join("result.json");
+    let path = run_dir(out, plan).join("result.json");
     let r: RunResult = serde_json::from_slice(&std::fs::read(path).ok()?).ok()?;
     (r.hash == plan.hash).then_some(r)
 }
@@ -137,7 +137,7 @@ pub fn read_result(out: &Path, plan: &RunPlan) -> Option<RunResult> {
 /// of other code in its directory is moved aside first (so that training starts afresh instead
 /// of resuming from its checkpoints) and deleted once the new result is written.
 pub fn execute(plan: &RunPlan, exp_name: &str, data: &Dataset, out: &Path) -> Result<RunResult> {
-    let dir = out.join("runs").join(&plan.id);
+    let dir = run_dir(out, plan);
     let stale = out.join("runs").join(format!("{}.stale", plan.id));
     let code_version = crate::io::code_version();
     if read_result(out, plan).is_some_and(|r| r.code_version != code_version) {
@@ -152,18 +152,19 @@ pub fn execute(plan: &RunPlan, exp_name: &str, data: &Dataset, out: &Path) -> Re
     let cfg = &plan.config;
     let items = data.split(cfg.evaluate.split);
     let eval_seed = plan.seed;
-    let (train, results): (Option<TrainSummary>, Vec<SampleResult>) = match plan.method.kind {
-        MethodKind::Random => (None, evaluate(&Method::Random, items, &data.norm, cfg, eval_seed)?),
-        MethodKind::Ekf => (None, evaluate(&Method::Ekf, items, &data.norm, cfg, eval_seed)?),
-        kind => {
-            let meta = serde_json::json!({ "experiment": exp_name, "run": plan.id, "method": plan.method, "dataset": data.dir });
-            let mut trainer =
-                Trainer::new(data, network_of(kind, &cfg.network), cfg.clone(), plan.seed, &dir.join("train"), meta)?;
-            let summary = trainer.run(&plan.method.name)?;
-            let (net, _) = checkpoint::load_model(&summary.best_checkpoint)?;
-            (Some(summary), evaluate(&Method::Network(&net), items, &data.norm, cfg, eval_seed)?)
-        }
+    let kind = plan.method.kind;
+    let (train, method) = if kind.trains() {
+        let meta =
+            serde_json::json!({ "experiment": exp_name, "run": plan.id, "method": plan.method, "dataset": data.dir });
+        let mut trainer = Trainer::new(data, kind, cfg.clone(), plan.seed, &train_dir(out, plan), meta)?;
+        trainer.resume()?;
+        let summary = trainer.run(&plan.method.name)?;
+        let method = Method::load(&summary.best_checkpoint)?;
+        (Some(summary), method)
+    } else {
+        (None, Method::untrained(kind)?)
     };
+    let results: Vec<SampleResult> = evaluate(&method, items, &data.norm, cfg, eval_seed)?;
     let result = RunResult {
         hash: plan.hash.clone(),
         id: plan.id.clone(),
@@ -179,6 +180,39 @@ pub fn execute(plan: &RunPlan, exp_name: &str, data: &Dataset, out: &Path) -> Re
     crate::io::write_json_atomic(&dir.join("result.json"), &result)?;
     let _ = std::fs::remove_dir_all(&stale);
     Ok(result)
+}
+
+/// A method of an experiment, ready to forecast, from its first finished run.
+pub struct Finished {
+    /// The method as the experiment names it.
+    pub spec: MethodSpec,
+    /// The run it comes from.
+    pub run: RunPlan,
+    /// The method (for trained methods, the run's best checkpoint).
+    pub method: Method,
+}
+
+/// Every method of the experiment in table order, each from its first finished run (computed by
+/// any code version); fails naming a method that has none.
+pub fn finished_methods(exp: &Experiment, name: &str, path: &Path) -> Result<Vec<Finished>> {
+    let plan = exp.plan(path)?;
+    let out = exp.output(name);
+    exp.methods
+        .iter()
+        .map(|spec| {
+            let run = plan.iter().find(|r| r.method == *spec && is_done(&out, r, Reuse::AnyCode)).ok_or_else(|| {
+                Error::invalid(
+                    format!("method `{}`", spec.name),
+                    format!("it has no finished run in {}: run the experiment first", out.display()),
+                )
+            })?;
+            let method = match spec.kind.training() {
+                Some(_) => Method::load(&train::best_checkpoint(&train_dir(&out, run)))?,
+                None => Method::untrained(spec.kind)?,
+            };
+            Ok(Finished { spec: spec.clone(), run: run.clone(), method })
+        })
+        .collect()
 }
 
 /// Which part of the plan a process runs: shard `index` of `count` (0-based).
@@ -213,10 +247,7 @@ fn identical_elsewhere(out: &Path, plan: &RunPlan, reuse: Reuse) -> Option<PathB
     let root = out.parent().filter(|p| !p.as_os_str().is_empty())?;
     let mut dirs: Vec<PathBuf> = std::fs::read_dir(root).ok()?.flatten().map(|e| e.path()).collect();
     dirs.sort();
-    dirs.into_iter()
-        .filter(|d| d.as_path() != out)
-        .find(|d| is_done(d, plan, reuse))
-        .map(|d| d.join("runs").join(&plan.id))
+    dirs.into_iter().filter(|d| d.as_path() != out).find(|d| is_done(d, plan, reuse)).map(|d| run_dir(&d, plan))
 }
 
 fn copy_dir(from: &Path, to: &Path) -> Result<()> {
@@ -237,7 +268,7 @@ fn copy_dir(from: &Path, to: &Path) -> Result<()> {
 /// this plan's sweep point and checkpoint paths; assembled in a temporary directory and renamed
 /// into place, so an interruption leaves either nothing or the whole run.
 fn adopt(src: &Path, plan: &RunPlan, exp_name: &str, out: &Path) -> Result<()> {
-    let dir = out.join("runs").join(&plan.id);
+    let dir = run_dir(out, plan);
     let tmp = out.join("runs").join(format!("{}.tmp", plan.id));
     let _ = std::fs::remove_dir_all(&tmp);
     copy_dir(src, &tmp)?;
@@ -247,8 +278,7 @@ fn adopt(src: &Path, plan: &RunPlan, exp_name: &str, out: &Path) -> Result<()> {
         serde_json::from_slice(&text).map_err(|e| Error::invalid(result_path.display().to_string(), e.to_string()))?;
     result.point = plan.point.clone();
     if let Some(t) = result.train.as_mut() {
-        let rel = t.best_checkpoint.strip_prefix(src).unwrap_or(Path::new("train/best.safetensors"));
-        t.best_checkpoint = dir.join(rel);
+        t.best_checkpoint = train::best_checkpoint(&train_dir(out, plan));
     }
     crate::io::write_json_atomic(&result_path, &result)?;
     crate::io::write_json_atomic(
@@ -310,7 +340,7 @@ pub fn run_plan(exp: &Experiment, name: &str, path: &Path, shard: Option<Shard>,
         return Ok(counts);
     }
     let dir = ensure_dataset(exp, name)?;
-    let data = Dataset::load(&dir, Grid::square(80), PathPolicy::Error)?;
+    let data = Dataset::load(&dir, PathPolicy::Error)?;
     let mut progress = Progress::new(name, fresh.len() as u64);
     eprintln!("{name}: {} runs to compute ({counts})", fresh.len());
     for (k, run) in fresh.iter().enumerate() {
@@ -324,6 +354,25 @@ pub fn run_plan(exp: &Experiment, name: &str, path: &Path, shard: Option<Shard>,
     Ok(counts)
 }
 
+/// `kinirl sweep plan`: one line per run of the plan — its index, whether it is `done`,
+/// `stale` (done by other code) or `todo`, its id, method, seed and sweep point.
+pub fn plan_listing(exp: &Experiment, name: &str, path: &Path) -> Result<String> {
+    let out = exp.output(name);
+    let mut text = String::new();
+    for (k, run) in exp.plan(path)?.iter().enumerate() {
+        let status = if is_done(&out, run, Reuse::SameCode) {
+            "done"
+        } else if is_done(&out, run, Reuse::AnyCode) {
+            "stale"
+        } else {
+            "todo"
+        };
+        let point = serde_json::to_string(&run.point).map_err(|e| Error::invalid("sweep point", e.to_string()))?;
+        text.push_str(&format!("{k:4} {status} {:28} {:24} seed {:3} {point}\n", run.id, run.method.name, run.seed));
+    }
+    Ok(text)
+}
+
 /// Reads every finished run of the plan and writes `table.md`, `table.csv` and `table.json`
 /// into the experiment's output directory. Returns the markdown and the ids of missing runs.
 pub fn collect(exp: &Experiment, name: &str, path: &Path) -> Result<(String, Vec<String>)> {
@@ -335,7 +384,7 @@ pub fn collect(exp: &Experiment, name: &str, path: &Path) -> Result<(String, Vec
     for run in &plan {
         match read_result(&out, run) {
             Some(r) => {
-                let path = out.join("runs").join(&run.id).join("samples.json");
+                let path = run_dir(&out, run).join("samples.json");
                 let per_sample = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
                 let per_sample = serde_json::from_slice(&per_sample)
                     .map_err(|e| Error::invalid(path.display().to_string(), e.to_string()))?;

@@ -41,6 +41,11 @@ impl Grid {
         self.len() == 0
     }
 
+    /// A per-cell map (row-major) as JSON: an array of rows.
+    pub fn rows_json(&self, values: &[f64]) -> serde_json::Value {
+        serde_json::Value::Array(values.chunks(self.cols).map(|row| serde_json::json!(row)).collect())
+    }
+
     /// Whether a cell lies on the grid.
     pub fn contains(&self, (x, y): Cell) -> bool {
         x >= 0 && y >= 0 && (x as usize) < self.rows && (y as usize) < self.cols

@@ -149,6 +149,22 @@ pub fn load_weights(path: &Path, config: &NetworkConfig) -> Result<Network> {
     Ok(load_model(path)?.0)
 }
 
+/// Converts the authors' legacy `.pth` checkpoint `input` to a kinirl checkpoint `output`
+/// (the paper's network; the file's scalars, such as its `step`, recorded in the metadata).
+pub fn import_torch(input: &Path, output: &Path) -> Result<Network> {
+    let net = load_weights(input, &NetworkConfig::default())?;
+    let ckpt = super::torch_import::read_torch_legacy(input)?;
+    let meta = CheckpointMeta {
+        network: net.config.clone(),
+        step: ckpt.scalars.get("step").copied().unwrap_or(0.0) as u64,
+        seed: 0,
+        code_version: crate::io::code_version(),
+        config: serde_json::json!({ "imported_from": input.display().to_string(), "scalars": ckpt.scalars }),
+    };
+    save_model(output, &net, &meta)?;
+    Ok(net)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -88,7 +88,7 @@ impl NetworkConfig {
     pub fn input_channels(&self) -> usize {
         match self.kind {
             NetworkKind::EnvOnly => self.env_channels,
-            _ => self.env_channels + self.kinematic_channels,
+            NetworkKind::TwoStage | NetworkKind::BehaviourCloning => self.env_channels + self.kinematic_channels,
         }
     }
 
@@ -96,7 +96,7 @@ impl NetworkConfig {
     pub fn output_channels(&self) -> usize {
         match self.kind {
             NetworkKind::BehaviourCloning => 4,
-            _ => 1,
+            NetworkKind::TwoStage | NetworkKind::EnvOnly => 1,
         }
     }
 
@@ -138,7 +138,7 @@ impl NetworkConfig {
             NetworkKind::EnvOnly => {
                 vec![one_by_one(format!("feat_block.{}", 3 * stage_one.len()), self.features, 1, false)]
             }
-            _ => {
+            NetworkKind::TwoStage | NetworkKind::BehaviourCloning => {
                 let mut widths = vec![self.features + self.kinematic_channels];
                 widths.extend(std::iter::repeat_n(self.hidden, self.hidden_layers));
                 widths.push(self.output_channels());
@@ -264,7 +264,7 @@ impl Network {
         let features = x;
         let mut y = match self.config.kind {
             NetworkKind::EnvOnly => features,
-            _ => {
+            NetworkKind::TwoStage | NetworkKind::BehaviourCloning => {
                 let kin = tape.slice_channels(input, self.config.env_channels, self.config.kinematic_channels)?;
                 tape.concat(&[features, kin])?
             }

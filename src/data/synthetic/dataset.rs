@@ -18,134 +18,21 @@
 
 use super::config::GeneratorConfig;
 use super::cover::Cover;
-use super::scene::{self, JunctionLabel, SceneInfo, Situation, TrajectoryType};
+use super::scene::{self, SceneInfo};
 use super::sensor::channel;
+use crate::data::features::Normalisation;
 use crate::data::mat::{write_mat, MatVar};
+use crate::data::moments::Moments;
+use crate::data::schema::{ClassInfo, Manifest, SampleInfo, Split, FORMAT};
 use crate::error::{Error, Result};
 use crate::rng::stream;
 use rand::RngExt;
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-/// Identifies the directory layout and manifest schema.
-pub const FORMAT: &str = "kinirl-synthetic/1";
 
 /// Names of the normalised channels and their feature channel, as in `data_mean_std.mat`.
 pub const NORMALISED: [(&str, usize); 4] =
     [("variance", channel::VARIANCE), ("red", channel::RED), ("green", channel::GREEN), ("blue", channel::BLUE)];
-
-/// A split.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Split {
-    /// Training.
-    Train,
-    /// Validation (model selection).
-    Val,
-    /// Test (reported once).
-    Test,
-}
-
-impl Split {
-    /// All splits in order.
-    pub const ALL: [Split; 3] = [Split::Train, Split::Val, Split::Test];
-
-    /// Directory name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Split::Train => "train",
-            Split::Val => "val",
-            Split::Test => "test",
-        }
-    }
-}
-
-/// A cover class as recorded in the manifest.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ClassInfo {
-    /// The id stored in `cover`.
-    pub id: usize,
-    /// Name.
-    pub name: String,
-    /// Whether drivers never enter it.
-    pub obstacle: bool,
-    /// The cost stored in `cost`.
-    pub cost: f64,
-}
-
-/// One sample of the manifest.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SampleInfo {
-    /// Identifier (`s<scene>_<index>`).
-    pub id: String,
-    /// Path of the MAT file relative to the dataset directory.
-    pub file: String,
-    /// Split.
-    pub split: Split,
-    /// Scene index.
-    pub scene: usize,
-    /// Route index within the scene.
-    pub route: usize,
-    /// Driver profile name.
-    pub driver: String,
-    /// Speed at t0, m/s.
-    pub speed_mps: f64,
-    /// Heading at t0, deg in [0, 360): `atan2(dy, dx)` with x the row index, y the column.
-    pub heading_deg: f64,
-    /// Absolute heading change from t0 to the last future cell, deg.
-    pub heading_change_deg: f64,
-    /// straight / small_curve / large_curve by `heading_change_deg`.
-    pub trajectory_type: TrajectoryType,
-    /// trail / junction / clearing.
-    pub situation: Situation,
-    /// For junction samples: the branch taken (`turned`, `turn_angle_deg`, ...).
-    pub junction: Option<JunctionLabel>,
-    /// Unix time of t0.
-    pub t0_unix: f64,
-    /// Number of past cells.
-    pub past_len: usize,
-    /// Number of future cells.
-    pub future_len: usize,
-}
-
-/// Everything a dataset directory holds besides the samples.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Manifest {
-    /// [`FORMAT`].
-    pub format: String,
-    /// `crate::io::code_version()` of the generator.
-    pub code_version: String,
-    /// The seed.
-    pub seed: u64,
-    /// The resolved generator configuration.
-    pub config: GeneratorConfig,
-    /// The site's dominant trail orientation, deg.
-    pub site_orientation_deg: f64,
-    /// The cover classes.
-    pub classes: Vec<ClassInfo>,
-    /// The scenes.
-    pub scenes: Vec<SceneInfo>,
-    /// The samples, by scene then index.
-    pub samples: Vec<SampleInfo>,
-}
-
-impl Manifest {
-    /// Reads `dir/manifest.json`.
-    pub fn read(dir: &Path) -> Result<Manifest> {
-        let path = dir.join("manifest.json");
-        let bytes = crate::io::read(&path)?;
-        let m: Manifest =
-            serde_json::from_slice(&bytes).map_err(|e| Error::format(&path, "manifest", e.to_string()))?;
-        if m.format != FORMAT {
-            return Err(Error::format(&path, "format", format!("`{}` is not `{FORMAT}`", m.format)));
-        }
-        Ok(m)
-    }
-}
 
 /// The split of every scene: a seeded shuffle, then the first `train` fraction, the next `val`.
 pub fn scene_splits(config: &GeneratorConfig, seed: u64) -> Vec<Split> {
@@ -171,40 +58,11 @@ pub fn scene_splits(config: &GeneratorConfig, seed: u64) -> Vec<Split> {
     splits
 }
 
-/// Count, sum and sum of squares per normalised channel (merged in scene order).
-#[derive(Clone, Copy, Debug, Default)]
-struct Moments {
-    n: f64,
-    sum: [f64; 4],
-    sum_sq: [f64; 4],
-}
-
-impl Moments {
-    fn add_feat(&mut self, feat: &[f32], cells: usize) {
-        for (c, &(_, ch)) in NORMALISED.iter().enumerate() {
-            for &v in &feat[ch * cells..(ch + 1) * cells] {
-                let v = f64::from(v);
-                self.sum[c] += v;
-                self.sum_sq[c] += v * v;
-            }
-        }
-        self.n += cells as f64;
-    }
-
-    fn merge(&mut self, o: &Moments) {
-        self.n += o.n;
-        for c in 0..4 {
-            self.sum[c] += o.sum[c];
-            self.sum_sq[c] += o.sum_sq[c];
-        }
-    }
-
-    /// `(mean, population std)` per channel.
-    fn mean_std(&self) -> [(f64, f64); 4] {
-        std::array::from_fn(|c| {
-            let mean = self.sum[c] / self.n;
-            (mean, (self.sum_sq[c] / self.n - mean * mean).max(0.0).sqrt())
-        })
+/// Adds the normalised channels of a sample's `feat` (`cells` cells per channel), one
+/// accumulator per channel of [`NORMALISED`].
+fn add_feat(moments: &mut [Moments; 4], feat: &[f32], cells: usize) {
+    for (m, &(_, ch)) in moments.iter_mut().zip(&NORMALISED) {
+        feat[ch * cells..(ch + 1) * cells].iter().for_each(|&v| m.add(f64::from(v)));
     }
 }
 
@@ -220,11 +78,11 @@ fn write_scene(
     seed: u64,
     scene: usize,
     split: Split,
-) -> Result<(SceneInfo, Vec<SampleInfo>, Moments)> {
+) -> Result<(SceneInfo, Vec<SampleInfo>, [Moments; 4])> {
     let run = scene::run(config, seed, scene)?;
     let g = config.grid;
     let mut infos = Vec::with_capacity(run.samples.len());
-    let mut moments = Moments::default();
+    let mut moments = [Moments::default(); 4];
     for s in run.samples {
         let id = format!("s{scene:04}_{:03}", s.index);
         let file = format!("{}/{id}.mat", split.name());
@@ -239,7 +97,7 @@ fn write_scene(
             ],
         )?;
         if split == Split::Train {
-            moments.add_feat(&s.feat, g * g);
+            add_feat(&mut moments, &s.feat, g * g);
         }
         infos.push(SampleInfo {
             id,
@@ -284,7 +142,7 @@ pub fn generate(out: &Path, config: &GeneratorConfig, seed: u64, progress: &dyn 
     let batch = rayon::current_num_threads().max(1);
     let mut scenes = Vec::with_capacity(n);
     let mut samples = Vec::with_capacity(config.samples);
-    let mut moments = Moments::default();
+    let mut moments = [Moments::default(); 4];
     for first in (0..n).step_by(batch) {
         let done: Vec<Result<_>> = (first..n.min(first + batch))
             .into_par_iter()
@@ -294,22 +152,15 @@ pub fn generate(out: &Path, config: &GeneratorConfig, seed: u64, progress: &dyn 
             let (info, infos, m) = r?;
             scenes.push(info);
             samples.extend(infos);
-            moments.merge(&m);
+            moments.iter_mut().zip(&m).for_each(|(a, b)| a.merge(b));
         }
         progress(samples.len(), config.samples);
     }
-    let stats = moments.mean_std();
-    let vars: Vec<MatVar> = NORMALISED
-        .iter()
-        .zip(stats)
-        .flat_map(|(&(name, _), (mean, std))| {
-            [
-                MatVar::f32(format!("{name}_mean"), &[1, 1], vec![mean as f32]),
-                MatVar::f32(format!("{name}_std"), &[1, 1], vec![std as f32]),
-            ]
-        })
-        .collect();
-    write_mat(&out.join("data_mean_std.mat"), &vars)?;
+    let [variance, red, green, blue] = moments.map(|m| {
+        let s = m.mean_std();
+        (s.mean, s.std)
+    });
+    Normalisation { variance, red, green, blue }.write(&out.join("data_mean_std.mat"))?;
     let manifest = Manifest {
         format: FORMAT.to_string(),
         code_version: crate::io::code_version(),
@@ -353,16 +204,18 @@ mod tests {
     }
 
     #[test]
-    fn moments_give_population_statistics() {
-        let mut m = Moments::default();
+    fn normalisation_is_over_the_normalised_channels_only() {
+        let mut m = [Moments::default(); 4];
         let mut feat = vec![0f32; 5 * 4];
         for (k, v) in [1.0, 2.0, 3.0, 4.0].iter().enumerate() {
+            feat[channel::HEIGHT * 4 + k] = 100.0;
             feat[channel::VARIANCE * 4 + k] = *v;
             feat[channel::BLUE * 4 + k] = 10.0;
         }
-        m.add_feat(&feat, 4);
-        let s = m.mean_std();
-        assert!((s[0].0 - 2.5).abs() < 1e-12 && (s[0].1 - 1.25f64.sqrt()).abs() < 1e-12);
-        assert_eq!(s[3], (10.0, 0.0));
+        add_feat(&mut m, &feat, 4);
+        let s = m.map(|m| m.mean_std());
+        assert!((s[0].mean - 2.5).abs() < 1e-12 && (s[0].std - 1.25f64.sqrt()).abs() < 1e-12);
+        assert_eq!((s[3].mean, s[3].std), (10.0, 0.0));
+        assert_eq!(m[1].count(), 4);
     }
 }

@@ -20,7 +20,7 @@
 //! | [`driver`] | route choice, pure pursuit, speed planning, clearing arcs |
 //! | [`raster`] | continuous paths to 4-connected cell paths; the sample crop |
 //! | [`scene`] | one scene's world, routes and labelled samples |
-//! | [`dataset`] | the directory: MAT files, splits by scene, normalisation, manifest |
+//! | [`dataset`] | the directory: MAT files, splits by scene, normalisation, manifest (its schema is [`crate::data::schema`]) |
 //! | [`stats`] | what a generated set contains, checked against the real data |
 //! | [`preview`] | PNG overviews of scenes and sample crops |
 //!
@@ -56,9 +56,8 @@ pub mod trails;
 pub mod vehicle;
 
 pub use config::GeneratorConfig;
-pub use dataset::{generate, Manifest, SampleInfo, Split};
+pub use dataset::generate;
 pub use preview::write_preview;
-pub use scene::{Situation, TrajectoryType};
 pub use stats::{dataset_stats, DatasetStats};
 
 use crate::rng::ChaCha8Rng;

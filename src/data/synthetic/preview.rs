@@ -11,10 +11,10 @@
 //! [`PreviewConfig::scenes`]: super::config::PreviewConfig::scenes
 //! [`PreviewConfig::samples`]: super::config::PreviewConfig::samples
 
-use super::dataset::Manifest;
-use super::scene::{self, Situation};
+use super::scene;
 use super::sensor::channel;
 use crate::data::mat::MatFile;
+use crate::data::schema::{Manifest, Situation};
 use crate::error::{Error, Result};
 use crate::viz::{draw_cells, heatmap, rgb_image, Image, Scale};
 use std::path::{Path, PathBuf};

@@ -32,51 +32,11 @@ use super::terrain::Terrain;
 use super::trails::{TrailNetwork, STEP_M};
 use super::vehicle::Bicycle;
 use super::{draw, wrap_angle};
+use crate::data::schema::{JunctionLabel, Situation, TrajectoryType};
 use crate::error::{Error, Result};
 use crate::rng::{stream, ChaCha8Rng};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
-
-/// What the vehicle is doing at t0.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Situation {
-    /// Following a trail, no junction ahead within the future.
-    Trail,
-    /// A junction lies on the future path.
-    Junction,
-    /// Off the trail on an arc through open ground.
-    Clearing,
-}
-
-/// The shape of the future path.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum TrajectoryType {
-    /// Heading change below `straight_max_deg`.
-    Straight,
-    /// Heading change up to `small_curve_max_deg`.
-    SmallCurve,
-    /// Larger heading change.
-    LargeCurve,
-}
-
-/// The junction on a sample's future.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct JunctionLabel {
-    /// Whether the chosen branch turns (|angle| ≥ `driving.turn_threshold_deg`).
-    pub turned: bool,
-    /// Signed heading change of the chosen branch, deg.
-    pub turn_angle_deg: f64,
-    /// Whether a branch keeping straight was on offer.
-    pub straight_available: bool,
-    /// Whether a turning branch was on offer.
-    pub turn_available: bool,
-    /// Heading changes of all branches on offer, deg.
-    pub options_deg: Vec<f64>,
-    /// Speed when the branch was chosen, m/s.
-    pub decision_speed_mps: f64,
-}
 
 /// A sample before it is written.
 #[derive(Clone, Debug)]
@@ -254,15 +214,9 @@ fn pick_start(rng: &mut ChaCha8Rng, net: &TrailNetwork, margin: usize) -> Option
 /// Draws per route start before giving up.
 const START_ATTEMPTS: usize = 100;
 
-/// The trajectory type for a heading change of `deg`.
-pub fn trajectory_type(deg: f64, s: &SamplingConfig) -> TrajectoryType {
-    if deg < s.straight_max_deg {
-        TrajectoryType::Straight
-    } else if deg <= s.small_curve_max_deg {
-        TrajectoryType::SmallCurve
-    } else {
-        TrajectoryType::LargeCurve
-    }
+/// The trajectory type for a heading change of `deg`, by the configured thresholds.
+fn trajectory_type(deg: f64, s: &SamplingConfig) -> TrajectoryType {
+    TrajectoryType::of_heading_change(deg, s.straight_max_deg, s.small_curve_max_deg)
 }
 
 /// Builds scene `scene`, drives routes until its quota of samples is met.
@@ -467,15 +421,5 @@ mod tests {
             }
         }
         assert!(run.routes.len() >= run.samples.len().div_ceil(config.sampling.max_samples_per_route));
-    }
-
-    #[test]
-    fn trajectory_types_follow_the_thresholds() {
-        let s = SamplingConfig::default();
-        assert_eq!(trajectory_type(0.0, &s), TrajectoryType::Straight);
-        assert_eq!(trajectory_type(14.9, &s), TrajectoryType::Straight);
-        assert_eq!(trajectory_type(15.0, &s), TrajectoryType::SmallCurve);
-        assert_eq!(trajectory_type(45.0, &s), TrajectoryType::SmallCurve);
-        assert_eq!(trajectory_type(45.1, &s), TrajectoryType::LargeCurve);
     }
 }

@@ -22,10 +22,11 @@
 
 use super::config::GeneratorConfig;
 use super::cover::Cover;
-use super::dataset::{Manifest, Split, NORMALISED};
+use super::dataset::NORMALISED;
 use super::raster::four_connected;
-use super::scene::{Situation, TrajectoryType};
 use crate::data::mat::MatFile;
+use crate::data::moments::{MeanStd, Moments};
+use crate::data::schema::{Manifest, Situation, Split, TrajectoryType};
 use crate::error::Result;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
@@ -61,15 +62,6 @@ pub struct RealDemo {
     pub off_rgb: [f64; 3],
     /// Surroundings' height variance (mean, std).
     pub off_variance: (f64, f64),
-}
-
-/// A mean and a population standard deviation.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct MeanStd {
-    /// Mean.
-    pub mean: f64,
-    /// Population standard deviation.
-    pub std: f64,
 }
 
 /// Samples and turns in one speed band.
@@ -210,41 +202,14 @@ pub struct DatasetStats {
 #[derive(Default)]
 struct Partial {
     checks: PathChecks,
-    train: [Accum; 4],
-    trail: [Accum; 4],
-    off: [Accum; 4],
+    train: [Moments; 4],
+    trail: [Moments; 4],
+    off: [Moments; 4],
     cover: [usize; 7],
     durations: (f64, f64),
 }
 
-/// Sum and sum of squares.
-#[derive(Clone, Copy, Default)]
-struct Accum {
-    n: f64,
-    sum: f64,
-    sum_sq: f64,
-}
-
-impl Accum {
-    fn add(&mut self, v: f64) {
-        self.n += 1.0;
-        self.sum += v;
-        self.sum_sq += v * v;
-    }
-
-    fn merge(&mut self, o: &Accum) {
-        self.n += o.n;
-        self.sum += o.sum;
-        self.sum_sq += o.sum_sq;
-    }
-
-    fn mean_std(&self) -> MeanStd {
-        let mean = self.sum / self.n;
-        MeanStd { mean, std: (self.sum_sq / self.n - mean * mean).max(0.0).sqrt() }
-    }
-}
-
-fn merge4(a: &mut [Accum; 4], b: &[Accum; 4]) {
+fn merge4(a: &mut [Moments; 4], b: &[Moments; 4]) {
     for (x, y) in a.iter_mut().zip(b) {
         x.merge(y);
     }
@@ -366,7 +331,7 @@ pub fn dataset_stats(dir: &Path) -> Result<DatasetStats> {
     let mut situations = BTreeMap::new();
     let mut trajectory_types = BTreeMap::new();
     let mut drivers = BTreeMap::new();
-    let mut speed = Accum::default();
+    let mut speed = Moments::default();
     let (mut slow, mut mid, mut fast, mut forced) =
         (TurnCounts::default(), TurnCounts::default(), TurnCounts::default(), 0);
     let sectors = c.stats.heading_sectors;
@@ -378,8 +343,8 @@ pub fn dataset_stats(dir: &Path) -> Result<DatasetStats> {
         if !e.contains(&s.split) {
             e.push(s.split);
         }
-        *situations.entry(name_of(&s.situation)).or_insert(0) += 1;
-        *trajectory_types.entry(name_of(&s.trajectory_type)).or_insert(0) += 1;
+        *situations.entry(s.situation.name().to_string()).or_insert(0) += 1;
+        *trajectory_types.entry(s.trajectory_type.name().to_string()).or_insert(0) += 1;
         *drivers.entry(s.driver.clone()).or_insert(0) += 1;
         speed.add(s.speed_mps);
         if let (Situation::Junction, Some(j)) = (s.situation, &s.junction) {
@@ -427,8 +392,8 @@ pub fn dataset_stats(dir: &Path) -> Result<DatasetStats> {
             real: MeanStd { mean: real.1, std: real.2 },
         });
     }
-    let region = |a: &[Accum; 4]| RegionStats {
-        cells: a[0].n as usize,
+    let region = |a: &[Moments; 4]| RegionStats {
+        cells: a[0].count(),
         rgb: [a[1].mean_std().mean, a[2].mean_std().mean, a[3].mean_std().mean],
         variance: a[0].mean_std(),
     };
@@ -465,20 +430,15 @@ pub fn dataset_stats(dir: &Path) -> Result<DatasetStats> {
     })
 }
 
-/// The serde name of a unit enum variant.
-fn name_of<T: serde::Serialize>(v: &T) -> String {
-    serde_json::to_value(v).ok().and_then(|j| j.as_str().map(str::to_string)).unwrap_or_default()
-}
-
 impl DatasetStats {
     /// Fraction of samples with situation `s`.
     pub fn situation_fraction(&self, s: Situation) -> f64 {
-        *self.situations.get(&name_of(&s)).unwrap_or(&0) as f64 / self.samples.max(1) as f64
+        *self.situations.get(s.name()).unwrap_or(&0) as f64 / self.samples.max(1) as f64
     }
 
     /// Fraction of samples with trajectory type `t`.
     pub fn trajectory_fraction(&self, t: TrajectoryType) -> f64 {
-        *self.trajectory_types.get(&name_of(&t)).unwrap_or(&0) as f64 / self.samples.max(1) as f64
+        *self.trajectory_types.get(t.name()).unwrap_or(&0) as f64 / self.samples.max(1) as f64
     }
 }
 
