@@ -114,9 +114,8 @@ impl std::str::FromStr for MethodKind {
     type Err = Error;
 
     fn from_str(name: &str) -> Result<MethodKind> {
-        serde_json::from_value(serde_json::Value::String(name.to_string())).map_err(|_| {
-            Error::invalid("method", format!("unknown method `{name}` (ours, env_only, bc, random or ekf)"))
-        })
+        serde_json::from_value(serde_json::Value::String(name.to_string()))
+            .map_err(|e| Error::invalid("method", format!("{e}")))
     }
 }
 

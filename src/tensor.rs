@@ -224,6 +224,98 @@ impl<T: Float> Tensor<T> {
         Ok(self.data.iter().zip(&other.data).map(|(&a, &b)| (a.to_f64() - b.to_f64()).abs()).fold(0.0, f64::max))
     }
 
+    /// `f(x)` element-wise.
+    pub fn map(&self, f: impl Fn(T) -> T) -> Tensor<T> {
+        Tensor { shape: self.shape.clone(), data: self.data.iter().map(|&x| f(x)).collect() }
+    }
+
+    /// `f(a, b)` element-wise over two tensors of one shape; a shape error naming `op` otherwise.
+    pub fn zip_map(&self, other: &Tensor<T>, op: &'static str, f: impl Fn(T, T) -> T) -> Result<Tensor<T>> {
+        if self.shape != other.shape {
+            return Err(Error::shape(op, &[&self.shape, &other.shape], "operands must have the same shape"));
+        }
+        let data = self.data.iter().zip(&other.data).map(|(&a, &b)| f(a, b)).collect();
+        Ok(Tensor { shape: self.shape.clone(), data })
+    }
+
+    /// `f(x, per[c])` for every element `x` of an NCHW tensor, `per` holding one value per channel
+    /// (`[C]`); a shape error naming `op` otherwise.
+    pub fn map_channels(&self, per: &Tensor<T>, op: &'static str, f: impl Fn(T, T) -> T) -> Result<Tensor<T>> {
+        let [_, c, h, w] = self.channel_operand(per, op)?;
+        let mut data = self.data.clone();
+        for (i, plane) in data.chunks_mut(h * w).enumerate() {
+            let p = per.data[i % c];
+            plane.iter_mut().for_each(|v| *v = f(*v, p));
+        }
+        Ok(Tensor { shape: self.shape.clone(), data })
+    }
+
+    /// Checks that `per` is a `[C]` vector for this NCHW tensor; returns the four dimensions.
+    fn channel_operand(&self, per: &Tensor<T>, op: &'static str) -> Result<[usize; 4]> {
+        let dims = self.dims4(op)?;
+        if per.shape != [dims[1]] {
+            return Err(Error::shape(
+                op,
+                &[&self.shape, &per.shape],
+                format!("the per-channel operand must have shape [{}]", dims[1]),
+            ));
+        }
+        Ok(dims)
+    }
+
+    /// The sum of each channel of an NCHW tensor over the batch and the map, `[C]` (each plane
+    /// summed in order, then the planes of a channel in batch order).
+    pub fn sum_channels(&self, op: &'static str) -> Result<Tensor<T>> {
+        let [_, c, h, w] = self.dims4(op)?;
+        let mut sums = vec![T::ZERO; c];
+        for (i, plane) in self.data.chunks(h * w).enumerate() {
+            sums[i % c] += plane.iter().copied().sum::<T>();
+        }
+        Tensor::from_vec(&[c], sums)
+    }
+
+    /// Channels `start .. start + len` of an NCHW tensor.
+    pub fn channels(&self, start: usize, len: usize) -> Result<Tensor<T>> {
+        let [n, c, h, w] = self.dims4("slice_channels")?;
+        if len == 0 || start + len > c {
+            return Err(Error::shape(
+                "slice_channels",
+                &[&self.shape],
+                format!("channels {start}..{} are not inside 0..{c}", start + len),
+            ));
+        }
+        let hw = h * w;
+        let mut data = Vec::with_capacity(n * len * hw);
+        for s in 0..n {
+            data.extend_from_slice(&self.data[(s * c + start) * hw..(s * c + start + len) * hw]);
+        }
+        Tensor::from_vec(&[n, len, h, w], data)
+    }
+
+    /// NCHW tensors of one batch and map size, concatenated along channels.
+    pub fn concat_channels(items: &[&Tensor<T>]) -> Result<Tensor<T>> {
+        let op = "concat";
+        let first = items.first().ok_or_else(|| Error::shape(op, &[], "needs at least one operand"))?;
+        let [n, _, h, w] = first.dims4(op)?;
+        let mut total_c = 0;
+        for t in items {
+            let [tn, tc, th, tw] = t.dims4(op)?;
+            if (tn, th, tw) != (n, h, w) {
+                let shapes: Vec<&[usize]> = items.iter().map(|t| t.shape()).collect();
+                return Err(Error::shape(op, &shapes, "batch and spatial sizes must agree"));
+            }
+            total_c += tc;
+        }
+        let mut data = Vec::with_capacity(n * total_c * h * w);
+        for s in 0..n {
+            for t in items {
+                let len = t.shape[1] * h * w;
+                data.extend_from_slice(&t.data[s * len..(s + 1) * len]);
+            }
+        }
+        Tensor::from_vec(&[n, total_c, h, w], data)
+    }
+
     /// Index of the first non-finite element, if any.
     pub fn first_non_finite(&self) -> Option<usize> {
         self.data.iter().position(|x| !x.is_finite())
@@ -259,6 +351,26 @@ mod tests {
         assert_eq!((s.shape(), s.data()), (&[2, 2][..], &[1.0, 2.0, 3.0, 4.0][..]));
         assert!(Tensor::stack([&a, &Tensor::zeros(&[3])]).is_err());
         assert!(Tensor::<f32>::stack([]).is_err());
+    }
+
+    #[test]
+    fn channel_helpers_slice_concat_and_reduce_nchw_tensors() {
+        // [2, 3, 1, 2]: sample s, channel c, cell p holds 100·s + 10·c + p.
+        let data = (0..2).flat_map(|s| (0..3).flat_map(move |c| (0..2).map(move |p| (100 * s + 10 * c + p) as f64)));
+        let x = Tensor::from_vec(&[2, 3, 1, 2], data.collect()).unwrap();
+        let mid = x.channels(1, 1).unwrap();
+        assert_eq!(mid.data(), &[10.0, 11.0, 110.0, 111.0]);
+        let (a, b) = (x.channels(0, 1).unwrap(), x.channels(1, 2).unwrap());
+        assert_eq!(Tensor::concat_channels(&[&a, &b]).unwrap(), x);
+        assert!(x.channels(2, 2).is_err() && Tensor::concat_channels(&[&x, &Tensor::zeros(&[1, 1, 1, 2])]).is_err());
+        // Per channel: 0+1+100+101, 10+11+110+111, 20+21+120+121.
+        assert_eq!(x.sum_channels("t").unwrap().data(), &[202.0, 242.0, 282.0]);
+        let gain = Tensor::from_vec(&[3], vec![1.0, 0.0, -1.0]).unwrap();
+        let y = x.map_channels(&gain, "t", |v, g| v * g).unwrap();
+        assert_eq!(y.channels(2, 1).unwrap().data(), &[-20.0, -21.0, -120.0, -121.0]);
+        assert!(x.map_channels(&Tensor::zeros(&[2]), "t", |v, _| v).unwrap_err().to_string().contains("[3]"));
+        assert_eq!(x.zip_map(&x, "t", |a, b| a - b).unwrap(), Tensor::zeros(&[2, 3, 1, 2]));
+        assert_eq!(x.map(|v| -v).zip_map(&x, "t", |a, b| a + b).unwrap(), Tensor::zeros(&[2, 3, 1, 2]));
     }
 
     #[test]

@@ -265,19 +265,8 @@ impl<T: Float> Tape<T> {
         v
     }
 
-    fn same_shape(&self, op: &'static str, a: Var, b: Var) -> Result<()> {
-        let (sa, sb) = (self.value(a).shape(), self.value(b).shape());
-        if sa != sb {
-            return Err(Error::shape(op, &[sa, sb], "operands must have the same shape"));
-        }
-        Ok(())
-    }
-
     fn zip_with(&mut self, op: Op, a: Var, b: Var, f: impl Fn(T, T) -> T) -> Result<Var> {
-        self.same_shape(op.name(), a, b)?;
-        let (va, vb) = (self.value(a), self.value(b));
-        let data = va.data().iter().zip(vb.data()).map(|(&x, &y)| f(x, y)).collect();
-        let value = Tensor::from_vec(va.shape(), data)?;
+        let value = self.value(a).zip_map(self.value(b), op.name(), f)?;
         Ok(self.push(op, value))
     }
 
@@ -296,29 +285,8 @@ impl<T: Float> Tape<T> {
         self.zip_with(Op::Mul(a, b), a, b, |x, y| x * y)
     }
 
-    /// Checks that `b` is a `[C]` vector for the NCHW tensor `x`; returns `[n, c, h·w]`.
-    fn channel_dims(&self, op: &'static str, x: Var, b: Var) -> Result<[usize; 3]> {
-        let [n, c, h, w] = self.value(x).dims4(op)?;
-        if self.value(b).shape() != [c] {
-            return Err(Error::shape(
-                op,
-                &[self.value(x).shape(), self.value(b).shape()],
-                format!("the per-channel operand must have shape [{c}]"),
-            ));
-        }
-        Ok([n, c, h * w])
-    }
-
     fn per_channel(&mut self, op: Op, x: Var, b: Var, f: impl Fn(T, T) -> T) -> Result<Var> {
-        let [n, c, hw] = self.channel_dims(op.name(), x, b)?;
-        let (vx, vb) = (self.value(x), self.value(b));
-        let mut data = vx.data().to_vec();
-        for (i, plane) in data.chunks_mut(hw).enumerate() {
-            let bc = vb.data()[i % c];
-            plane.iter_mut().for_each(|v| *v = f(*v, bc));
-        }
-        debug_assert_eq!(data.len(), n * c * hw);
-        let value = Tensor::from_vec(vx.shape(), data)?;
+        let value = self.value(x).map_channels(self.value(b), op.name(), f)?;
         Ok(self.push(op, value))
     }
 
@@ -335,17 +303,13 @@ impl<T: Float> Tape<T> {
     /// `α · x`.
     pub fn scale(&mut self, x: Var, alpha: f64) -> Var {
         let a = T::from_f64(alpha);
-        let vx = self.value(x);
-        let value =
-            Tensor::from_vec(vx.shape(), vx.data().iter().map(|&v| v * a).collect()).expect("same element count");
+        let value = self.value(x).map(|v| v * a);
         self.push(Op::Scale(x, alpha), value)
     }
 
     /// `max(x, 0)`.
     pub fn relu(&mut self, x: Var) -> Var {
-        let vx = self.value(x);
-        let data = vx.data().iter().map(|&v| if v <= T::ZERO { T::ZERO } else { v }).collect();
-        let value = Tensor::from_vec(vx.shape(), data).expect("same element count");
+        let value = self.value(x).map(|v| if v <= T::ZERO { T::ZERO } else { v });
         self.push(Op::Relu(x), value)
     }
 
@@ -364,47 +328,14 @@ impl<T: Float> Tape<T> {
 
     /// Concatenates NCHW tensors along channels.
     pub fn concat(&mut self, xs: &[Var]) -> Result<Var> {
-        let op = "concat";
-        let first = xs.first().ok_or_else(|| Error::shape(op, &[], "needs at least one operand"))?;
-        let [n, _, h, w] = self.value(*first).dims4(op)?;
-        let mut total_c = 0;
-        for &v in xs {
-            let [vn, vc, vh, vw] = self.value(v).dims4(op)?;
-            if (vn, vh, vw) != (n, h, w) {
-                let shapes: Vec<&[usize]> = xs.iter().map(|&v| self.value(v).shape()).collect();
-                return Err(Error::shape(op, &shapes, "batch and spatial sizes must agree"));
-            }
-            total_c += vc;
-        }
-        let mut data = Vec::with_capacity(n * total_c * h * w);
-        for s in 0..n {
-            for &v in xs {
-                let vv = self.value(v);
-                let len = vv.shape()[1] * h * w;
-                data.extend_from_slice(&vv.data()[s * len..(s + 1) * len]);
-            }
-        }
-        let value = Tensor::from_vec(&[n, total_c, h, w], data)?;
+        let values: Vec<&Tensor<T>> = xs.iter().map(|&v| self.value(v)).collect();
+        let value = Tensor::concat_channels(&values)?;
         Ok(self.push(Op::Concat(xs.to_vec()), value))
     }
 
     /// Channels `start .. start + len` of an NCHW tensor.
     pub fn slice_channels(&mut self, x: Var, start: usize, len: usize) -> Result<Var> {
-        let vx = self.value(x);
-        let [n, c, h, w] = vx.dims4("slice_channels")?;
-        if len == 0 || start + len > c {
-            return Err(Error::shape(
-                "slice_channels",
-                &[vx.shape()],
-                format!("channels {start}..{} are not inside 0..{c}", start + len),
-            ));
-        }
-        let hw = h * w;
-        let mut data = Vec::with_capacity(n * len * hw);
-        for s in 0..n {
-            data.extend_from_slice(&vx.data()[(s * c + start) * hw..(s * c + start + len) * hw]);
-        }
-        let value = Tensor::from_vec(&[n, len, h, w], data)?;
+        let value = self.value(x).channels(start, len)?;
         Ok(self.push(Op::SliceChannels(x, start, len), value))
     }
 
@@ -511,46 +442,35 @@ impl<T: Float> Tape<T> {
     /// The backward rule of one node: the gradient contributions to its inputs.
     fn node_backward(&self, id: usize, g: &Tensor<T>) -> Result<Vec<(Var, Tensor<T>)>> {
         let needs = |v: &Var| self.nodes[v.0].requires_grad;
-        let map = |t: &Tensor<T>, f: &dyn Fn(usize, T) -> T| -> Tensor<T> {
-            let data = t.data().iter().enumerate().map(|(i, &v)| f(i, v)).collect();
-            Tensor::from_vec(t.shape(), data).expect("same element count")
-        };
         let node = &self.nodes[id];
         Ok(match &node.op {
             Op::Input | Op::Param => vec![],
             Op::Add(a, b) => vec![(*a, g.clone()), (*b, g.clone())],
-            Op::Sub(a, b) => vec![(*a, g.clone()), (*b, map(g, &|_, v| -v))],
+            Op::Sub(a, b) => vec![(*a, g.clone()), (*b, g.map(|v| -v))],
             Op::Mul(a, b) => {
                 let (va, vb) = (self.value(*a), self.value(*b));
-                vec![(*a, map(g, &|i, v| v * vb.data()[i])), (*b, map(g, &|i, v| v * va.data()[i]))]
+                vec![
+                    (*a, g.zip_map(vb, "mul backward", |g, b| g * b)?),
+                    (*b, g.zip_map(va, "mul backward", |g, a| g * a)?),
+                ]
             }
-            Op::AddChannel(x, b) => {
-                let [_, c, hw] = self.channel_dims("add_channel", *x, *b)?;
-                let mut db = vec![T::ZERO; c];
-                for (i, plane) in g.data().chunks(hw).enumerate() {
-                    db[i % c] += plane.iter().copied().sum::<T>();
-                }
-                vec![(*x, g.clone()), (*b, Tensor::from_vec(&[c], db)?)]
-            }
+            Op::AddChannel(x, b) => vec![(*x, g.clone()), (*b, g.sum_channels("add_channel backward")?)],
             Op::MulChannel(x, s) => {
-                let [_, c, hw] = self.channel_dims("mul_channel", *x, *s)?;
                 let (vx, vs) = (self.value(*x), self.value(*s));
-                let mut ds = vec![T::ZERO; c];
-                if needs(s) {
-                    for (i, (gp, xp)) in g.data().chunks(hw).zip(vx.data().chunks(hw)).enumerate() {
-                        ds[i % c] += gp.iter().zip(xp).map(|(&a, &b)| a * b).sum::<T>();
-                    }
-                }
-                let dx = map(g, &|i, v| v * vs.data()[(i / hw) % c]);
-                vec![(*x, dx), (*s, Tensor::from_vec(&[c], ds)?)]
+                let ds = if needs(s) {
+                    g.zip_map(vx, "mul_channel backward", |g, x| g * x)?.sum_channels("mul_channel backward")?
+                } else {
+                    Tensor::zeros(vs.shape())
+                };
+                vec![(*x, g.map_channels(vs, "mul_channel backward", |g, s| g * s)?), (*s, ds)]
             }
             Op::Scale(x, alpha) => {
                 let a = T::from_f64(*alpha);
-                vec![(*x, map(g, &|_, v| v * a))]
+                vec![(*x, g.map(|v| v * a))]
             }
             Op::Relu(x) => {
-                let out = &node.value;
-                vec![(*x, map(g, &|i, v| if out.data()[i] <= T::ZERO { T::ZERO } else { v }))]
+                // Zero where the output is: the ReLU was inactive (or its input was exactly 0).
+                vec![(*x, g.zip_map(&node.value, "relu backward", |g, y| if y <= T::ZERO { T::ZERO } else { g })?)]
             }
             Op::Conv2d(x, w, b, p) => {
                 let need = [needs(x), needs(w), b.as_ref().is_some_and(needs)];
@@ -564,31 +484,21 @@ impl<T: Float> Tape<T> {
             }
             Op::Pad(x, pad, mode) => vec![(*x, pad::backward(g, self.value(*x).shape(), *pad, *mode)?)],
             Op::Concat(xs) => {
-                let [n, c_total, h, w] = g.dims4("concat backward")?;
-                let hw = h * w;
+                // Each input's gradient is its channel range of the output's.
                 let mut offset = 0;
                 let mut out = Vec::with_capacity(xs.len());
                 for &v in xs {
                     let c = self.value(v).shape()[1];
-                    let mut data = Vec::with_capacity(n * c * hw);
-                    for s in 0..n {
-                        let base = (s * c_total + offset) * hw;
-                        data.extend_from_slice(&g.data()[base..base + c * hw]);
-                    }
-                    out.push((v, Tensor::from_vec(self.value(v).shape(), data)?));
+                    out.push((v, g.channels(offset, c)?));
                     offset += c;
                 }
                 out
             }
             Op::SliceChannels(x, start, len) => {
+                // The output's gradient between zeros for the channels the slice left out.
                 let [n, c, h, w] = self.value(*x).dims4("slice_channels backward")?;
-                let hw = h * w;
-                let mut dx = Tensor::zeros(self.value(*x).shape());
-                for s in 0..n {
-                    let src = &g.data()[s * len * hw..(s + 1) * len * hw];
-                    dx.data_mut()[(s * c + start) * hw..(s * c + start + len) * hw].copy_from_slice(src);
-                }
-                vec![(*x, dx)]
+                let (before, after) = (Tensor::zeros(&[n, *start, h, w]), Tensor::zeros(&[n, c - start - len, h, w]));
+                vec![(*x, Tensor::concat_channels(&[&before, g, &after])?)]
             }
             Op::Sum(x) => {
                 let g0 = g.data()[0];

@@ -90,31 +90,6 @@ impl Normalisation {
             .collect();
         write_mat(path, &vars)
     }
-
-    /// Statistics over every cell of the given raw feature maps (channels 1–4), population std.
-    pub fn from_samples<'a>(feats: impl IntoIterator<Item = &'a Tensor<f32>>) -> Result<Self> {
-        let mut sum = [0.0f64; 4];
-        let mut sq = [0.0f64; 4];
-        let mut n = 0usize;
-        for f in feats {
-            let hw = f.shape()[1] * f.shape()[2];
-            for k in 0..4 {
-                for &v in &f.data()[(k + 1) * hw..(k + 2) * hw] {
-                    sum[k] += v as f64;
-                    sq[k] += (v as f64) * (v as f64);
-                }
-            }
-            n += hw;
-        }
-        if n == 0 {
-            return Err(Error::invalid("normalisation statistics", "no samples"));
-        }
-        let stat = |k: usize| {
-            let m = sum[k] / n as f64;
-            (m, (sq[k] / n as f64 - m * m).max(0.0).sqrt())
-        };
-        Ok(Normalisation { variance: stat(0), red: stat(1), green: stat(2), blue: stat(3) })
-    }
 }
 
 /// What to do with NaN cells (LiDAR gaps) in the environment channels.
