@@ -9,7 +9,6 @@
 //! `sampling.small_curve_max_deg`, by default [`TRAJECTORY_THRESHOLDS_DEG`], which also
 //! classify paths read without a manifest ([`TrajectoryType::of_cells`]).
 
-use super::synthetic::scene::SceneInfo;
 use super::synthetic::GeneratorConfig;
 use crate::error::{Error, Result};
 use crate::mdp::grid::Cell;
@@ -203,6 +202,36 @@ pub struct SampleInfo {
     pub past_len: usize,
     /// Number of future cells.
     pub future_len: usize,
+}
+
+/// Facts about one scene recorded in the manifest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneInfo {
+    /// Scene index.
+    pub scene: usize,
+    /// Split name.
+    pub split: String,
+    /// Base elevation, m.
+    pub base_elevation_m: f64,
+    /// The two trail orientations, deg.
+    pub orientations_deg: [f64; 2],
+    /// Number of trails and junctions.
+    pub trails: usize,
+    /// Number of junctions.
+    pub junctions: usize,
+    /// Number of clearings.
+    pub clearings: usize,
+    /// Lighting brightness factor.
+    pub brightness: f64,
+    /// Lighting colour temperature.
+    pub colour_temperature: f64,
+    /// Routes driven.
+    pub routes: usize,
+    /// Routes truncated because they entered an obstacle or left the scene.
+    pub truncated_routes: usize,
+    /// Samples cut.
+    pub samples: usize,
 }
 
 /// Everything a dataset directory holds besides the samples.

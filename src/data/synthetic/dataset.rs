@@ -18,12 +18,12 @@
 
 use super::config::GeneratorConfig;
 use super::cover::Cover;
-use super::scene::{self, SceneInfo};
+use super::scene;
 use super::sensor::channel;
 use crate::data::features::Normalisation;
 use crate::data::mat::{write_mat, MatVar};
 use crate::data::moments::Moments;
-use crate::data::schema::{ClassInfo, Manifest, SampleInfo, Split, FORMAT};
+use crate::data::schema::{ClassInfo, Manifest, SampleInfo, SceneInfo, Split, FORMAT};
 use crate::error::{Error, Result};
 use crate::rng::stream;
 use rand::RngExt;

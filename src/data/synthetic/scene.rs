@@ -32,11 +32,10 @@ use super::terrain::Terrain;
 use super::trails::{TrailNetwork, STEP_M};
 use super::vehicle::Bicycle;
 use super::{draw, wrap_angle};
-use crate::data::schema::{JunctionLabel, Situation, TrajectoryType};
+use crate::data::schema::{JunctionLabel, SceneInfo, Situation, TrajectoryType};
 use crate::error::{Error, Result};
 use crate::rng::{stream, ChaCha8Rng};
 use rand::RngExt;
-use serde::{Deserialize, Serialize};
 
 /// A sample before it is written.
 #[derive(Clone, Debug)]
@@ -87,36 +86,6 @@ pub struct World {
     pub cost: Vec<f64>,
     /// Cells an arc must avoid.
     pub arc_blocked: Vec<bool>,
-}
-
-/// Facts about one scene recorded in the manifest.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SceneInfo {
-    /// Scene index.
-    pub scene: usize,
-    /// Split name.
-    pub split: String,
-    /// Base elevation, m.
-    pub base_elevation_m: f64,
-    /// The two trail orientations, deg.
-    pub orientations_deg: [f64; 2],
-    /// Number of trails and junctions.
-    pub trails: usize,
-    /// Number of junctions.
-    pub junctions: usize,
-    /// Number of clearings.
-    pub clearings: usize,
-    /// Lighting brightness factor.
-    pub brightness: f64,
-    /// Lighting colour temperature.
-    pub colour_temperature: f64,
-    /// Routes driven.
-    pub routes: usize,
-    /// Routes truncated because they entered an obstacle or left the scene.
-    pub truncated_routes: usize,
-    /// Samples cut.
-    pub samples: usize,
 }
 
 /// A scene with its routes and samples.
