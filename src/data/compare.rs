@@ -34,7 +34,7 @@
 use super::features::{kinematics, CurvatureSign};
 use super::real;
 use super::sample::{Sample, ENV_CHANNELS};
-use super::synthetic::Split;
+use super::schema::Split;
 use crate::error::Result;
 use crate::mdp::grid::Cell;
 use crate::plot::{draw_text, Chart};

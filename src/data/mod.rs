@@ -1,4 +1,5 @@
-//! Data: the authors' MAT format, samples, the feature pipeline, the synthetic benchmark.
+//! Data: the authors' MAT format, samples, the dataset schema, the feature pipeline, the
+//! synthetic benchmark.
 
 pub mod augment;
 pub mod balance;
@@ -6,6 +7,8 @@ pub mod compare;
 pub mod dataset;
 pub mod features;
 pub mod mat;
+pub mod moments;
 pub mod real;
 pub mod sample;
+pub mod schema;
 pub mod synthetic;

@@ -5,10 +5,8 @@
 //! Every `.mat` file of the directory except `data_mean_std.mat` is a sample; the directory's
 //! `data_mean_std.mat`, when present, is the normalisation its samples were recorded with.
 
-use super::mat::MatFile;
-use super::sample::{PathPolicy, Sample, ENV_CHANNELS};
+use super::sample::{PathPolicy, Sample};
 use crate::error::{Error, Result};
-use crate::mdp::grid::Grid;
 use std::path::{Path, PathBuf};
 
 /// The normalisation file's name, which is not a sample.
@@ -28,21 +26,9 @@ pub fn sample_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-/// The map size of a sample file, from the shape of its `feat`.
-pub fn grid_of(file: &Path) -> Result<Grid> {
-    let mat = MatFile::read(file)?;
-    let feat = mat.get("feat")?;
-    match feat.dims[..] {
-        [ENV_CHANNELS, rows, cols] if rows > 1 && cols > 1 => Ok(Grid { rows, cols }),
-        _ => Err(Error::format(file, "feat", format!("shape {:?}, expected ({ENV_CHANNELS}, H, W)", feat.dims))),
-    }
-}
-
-/// Reads every sample of `dir` (paths must be 4-connected), on the grid of the first one.
+/// Reads every sample of `dir` (paths must be 4-connected; each on its own file's grid).
 pub fn load_samples(dir: &Path) -> Result<Vec<Sample>> {
-    let files = sample_files(dir)?;
-    let grid = grid_of(&files[0])?;
-    files.iter().map(|f| Sample::read(f, grid, PathPolicy::Error)).collect()
+    sample_files(dir)?.iter().map(|f| Sample::read(f, PathPolicy::Error)).collect()
 }
 
 #[cfg(test)]
