@@ -23,6 +23,7 @@ pub mod simd;
 pub mod tensor;
 pub mod trace;
 pub mod train;
+pub mod viewer;
 pub mod viz;
 
 pub use error::{Error, Result};

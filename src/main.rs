@@ -66,8 +66,9 @@ enum Command {
         /// Output `.safetensors` file.
         output: PathBuf,
     },
-    /// Predict the future of one sample: reward, value and visitation maps (JSON + PNG), and
-    /// NLL and Hausdorff distance when the sample has a future path.
+    /// Predict the future of one sample: reward, value and visitation maps (JSON + PNG, and
+    /// `prediction.html`, an interactive viewer), and NLL and Hausdorff distance when the sample
+    /// has a future path.
     Predict {
         /// The sample (`.mat` in the authors' layout).
         #[arg(long)]
@@ -130,7 +131,7 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Trace every N steps: reward, value, policy, visitation, activations, gradients and
-        /// the tape, as JSON and PNG under OUT/trace/.
+        /// the tape, as JSON and PNG under OUT/trace/, and OUT/trace/index.html to view them.
         #[arg(long)]
         trace_every: Option<u64>,
         /// Trace these steps (comma-separated).
@@ -721,6 +722,7 @@ fn predict_cmd(
     }
     let all: Vec<Image> = panels.iter().map(|(_, i)| i.upscale(4)).collect();
     Image::grid(&all, 4, 8).save_png(&out.join("overview.png"))?;
+    kinirl::viewer::write_prediction_viewer(&out.join("prediction.html"), &s, &p, cfg)?;
     if !p.value.converged {
         eprintln!(
             "warning: value iteration stopped at {} sweeps with residual {:.3e}",

@@ -4,7 +4,7 @@
 use crate::data::features::{input_channels, FeatureConfig, Kinematics, Normalisation};
 use crate::data::sample::Sample;
 use crate::error::Result;
-use crate::mdp::{self, svf, Policy, ValueIterationConfig, ValueResult};
+use crate::mdp::{self, svf, Cell, Policy, ValueIterationConfig, ValueResult};
 use crate::metrics::{self, Nll, SampledMetrics};
 use crate::nn::Network;
 use crate::tensor::Tensor;
@@ -59,7 +59,9 @@ pub struct Prediction {
     pub value: ValueResult,
     /// The policy.
     pub policy: Policy,
-    /// Expected visitation over `horizon` steps from the vehicle's cell.
+    /// The vehicle's cell, where the visitation starts: the future's first cell, or the centre.
+    pub start: Cell,
+    /// Expected visitation over `horizon` steps from `start`.
     pub svf: Vec<f64>,
     /// Horizon of `svf`: the future path's length, or the past path's when there is no future.
     pub horizon: usize,
@@ -92,5 +94,5 @@ pub fn predict(net: &Network, sample: &Sample, norm: &Normalisation, cfg: &Predi
             Some(metrics::sampled_metrics(std::slice::from_ref(&policy), future, cfg.samples, cfg.k, &mut rng)?),
         )
     };
-    Ok(Prediction { input, kinematics, reward, value, policy, svf, horizon, nll, sampled })
+    Ok(Prediction { input, kinematics, reward, value, policy, start, svf, horizon, nll, sampled })
 }

@@ -3,16 +3,17 @@
 //!
 //! For each traced step, `trace/step-NNNNNN/` receives, for the batch's first sample:
 //! the ten input channels, the reward map, value-iteration result, the policy (one plane per
-//! action), the expected and demonstrated visitation and their difference (the gradient seed),
-//! as JSON arrays and PNG heatmaps; the stage-one feature maps; per-layer activation
-//! statistics; per-parameter gradient norms, weight norms and the size of the optimizer's
-//! update; and `tape.txt`, the tape of the step — every op with its inputs, shape, value norm
-//! and gradient norm.
+//! action), the expected and demonstrated visitation and their difference (the gradient seed)
+//! and the stage-one feature maps, as JSON arrays and PNG heatmaps; its past and future paths
+//! (`sample.json`); per-layer activation statistics; per-parameter gradient norms, weight norms and the size of the optimizer's
+//! update; and `tape.txt` (and `tape.json`), the tape of the step — every op with its inputs,
+//! shape, value norm and gradient norm. At the end of a traced run, `trace/index.html` shows
+//! every traced step in one self-contained page ([`crate::viewer`]).
 
 use crate::autograd::{Grads, Tape, Var};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::irl::IrlSample;
-use crate::mdp::Grid;
+use crate::mdp::{Cell, Grid, ACTION_NAMES};
 use crate::tensor::Tensor;
 use crate::viz::{heatmap, Image, Scale};
 use serde::{Deserialize, Serialize};
@@ -39,6 +40,15 @@ impl TraceConfig {
     pub fn dir(out: &Path, step: u64) -> PathBuf {
         out.join("trace").join(format!("step-{step:06}"))
     }
+}
+
+/// Writes `trace/index.html`, the viewer of every step of the run in `out` traced so far, when
+/// tracing was asked for and any step was traced.
+pub fn write_viewer(out: &Path, cfg: &TraceConfig) -> Result<()> {
+    if *cfg == TraceConfig::default() || !out.join("trace").is_dir() {
+        return Ok(());
+    }
+    crate::viewer::write_trace_viewer(out)
 }
 
 fn grid_json(values: &[f64], g: Grid) -> serde_json::Value {
@@ -100,17 +110,28 @@ pub struct StepTrace<'a> {
     pub params: &'a [Var],
     /// The first sample's file.
     pub source: &'a str,
+    /// The first sample's (augmented) past path.
+    pub past: &'a [Cell],
+    /// Its (augmented) future path, the demonstration.
+    pub future: &'a [Cell],
 }
 
-/// The first `channels` planes of a batch's first sample (NCHW), as heatmaps.
-fn first_sample_planes(t: &Tensor<f32>, channels: usize, g: Grid) -> Vec<Image> {
-    t.data()
-        .chunks(g.len())
-        .take(channels)
-        .map(|plane| {
-            heatmap(&plane.iter().map(|&v| v as f64).collect::<Vec<_>>(), g.rows, g.cols, Scale::Auto).upscale(2)
-        })
-        .collect()
+/// The first `channels` planes of a batch's first sample (NCHW).
+fn first_sample_planes(t: &Tensor<f32>, channels: usize, g: Grid) -> Vec<Vec<f64>> {
+    t.data().chunks(g.len()).take(channels).map(|plane| plane.iter().map(|&v| v as f64).collect()).collect()
+}
+
+/// Writes the first sample's planes as `<name>.json` (`[channel][x][y]`, compact: it is large)
+/// and `<name>.png` (a panel of heatmaps).
+fn write_planes(dir: &Path, name: &str, t: &Tensor<f32>, channels: usize, g: Grid) -> Result<()> {
+    let planes = first_sample_planes(t, channels, g);
+    let json = serde_json::Value::Array(planes.iter().map(|p| grid_json(p, g)).collect());
+    let path = dir.join(format!("{name}.json"));
+    let text =
+        serde_json::to_string(&json).map_err(|e| Error::invalid("JSON output", format!("{}: {e}", path.display())))?;
+    crate::io::write_atomic(&path, text.as_bytes())?;
+    let images: Vec<Image> = planes.iter().map(|p| heatmap(p, g.rows, g.cols, Scale::Auto).upscale(2)).collect();
+    Image::grid(&images, 5, 4).save_png(&dir.join(format!("{name}.png")))
 }
 
 /// Writes the trace of one step into `dir`.
@@ -119,8 +140,7 @@ pub fn write_step(dir: &Path, t: &StepTrace) -> Result<()> {
     let [_, c, rows, cols] = x.dims4("trace")?;
     let g = Grid { rows, cols };
     let hw = g.len();
-    // Input channels of the first sample.
-    Image::grid(&first_sample_planes(x, c, g), 5, 4).save_png(&dir.join("input_channels.png"))?;
+    write_planes(dir, "input_channels", x, c, g)?;
     let channel = |k: usize| &x.data()[k * hw..(k + 1) * hw];
     let summary: Vec<serde_json::Value> = (0..c)
         .map(|k| {
@@ -136,6 +156,7 @@ pub fn write_step(dir: &Path, t: &StepTrace) -> Result<()> {
             "source": t.source,
             "kappa": channel(5).first(), "vx": channel(6).first(), "vy": channel(7).first(),
             "channels": summary,
+            "past": t.past, "future": t.future,
         }),
     )?;
     let out = t.tape.value(t.output);
@@ -143,7 +164,7 @@ pub fn write_step(dir: &Path, t: &StepTrace) -> Result<()> {
     write_map(dir, "reward", &out_plane, g, Scale::Auto)?;
     if let Some(s) = t.irl {
         write_map(dir, "value", &s.value.value, g, Scale::Auto)?;
-        for (a, name) in ["right", "up", "left", "down"].iter().enumerate() {
+        for (a, name) in ACTION_NAMES.iter().enumerate() {
             let p: Vec<f64> = s.policy.prob[a].iter().map(|&v| v as f64).collect();
             write_map(dir, &format!("policy_{name}"), &p, g, Scale::Fixed(0.0, 1.0))?;
         }
@@ -162,13 +183,14 @@ pub fn write_step(dir: &Path, t: &StepTrace) -> Result<()> {
         )?;
     }
     let f = t.tape.value(t.features);
-    Image::grid(&first_sample_planes(f, f.shape()[1], g), 5, 4).save_png(&dir.join("stage_one_features.png"))?;
+    write_planes(dir, "stage_one_features", f, f.shape()[1], g)?;
     let listing = t.tape.listing(Some(t.grads));
     let mut text = format!("# tape of step {}: {} nodes\n", t.step, listing.len());
     for n in &listing {
         text.push_str(&format!("{n}\n"));
     }
     crate::io::write_atomic(&dir.join("tape.txt"), text.as_bytes())?;
+    crate::io::write_json_atomic(&dir.join("tape.json"), &listing)?;
     let mut activations: BTreeMap<String, ActivationStats> = BTreeMap::new();
     for n in listing.iter().filter(|n| n.op == "conv2d") {
         let v = Var::from_index(n.id);

@@ -101,6 +101,8 @@ pub struct TrainSummary {
 pub struct Prepared {
     /// Ten input channels.
     pub input: Tensor<f32>,
+    /// The (augmented) past path.
+    pub past: Vec<crate::mdp::Cell>,
     /// The (augmented) future path.
     pub future: Vec<crate::mdp::Cell>,
     /// Where it came from.
@@ -128,7 +130,12 @@ pub fn prepare(items: &[&Item], cfg: &RunConfig, data: &Dataset, rng_key: Option
             if more_kin {
                 kinematics_only(&mut input);
             }
-            Ok(Prepared { input, future: sample.future.cells, source: sample.source.display().to_string() })
+            Ok(Prepared {
+                input,
+                past: sample.past.cells,
+                future: sample.future.cells,
+                source: sample.source.display().to_string(),
+            })
         })
         .collect()
 }
@@ -446,6 +453,8 @@ impl<'a> Trainer<'a> {
                     after: &self.net.params,
                     params: &t.params,
                     source: &prepared[0].source,
+                    past: &prepared[0].past,
+                    future: &prepared[0].future,
                 },
             )?;
         }
@@ -526,6 +535,7 @@ impl<'a> Trainer<'a> {
         if !self.out.join("best.safetensors").is_file() {
             self.checkpoint()?;
         }
+        crate::trace::write_viewer(&self.out, &self.trace)?;
         let done = (self.step - first).max(1);
         let summary = TrainSummary {
             steps: self.step,

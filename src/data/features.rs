@@ -38,6 +38,20 @@ use std::path::Path;
 /// Channels of the network input.
 pub const INPUT_CHANNELS: usize = 10;
 
+/// What each input channel holds, in order.
+pub const INPUT_CHANNEL_NAMES: [&str; INPUT_CHANNELS] = [
+    "max height",
+    "height variance",
+    "mean red",
+    "mean green",
+    "mean blue",
+    "curvature κ",
+    "velocity vx",
+    "velocity vy",
+    "row position",
+    "column position",
+];
+
 /// Global mean and standard deviation of the variance and colour channels.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Normalisation {

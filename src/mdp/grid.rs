@@ -10,6 +10,10 @@ use crate::error::{Error, Result};
 /// The four actions as `(dx, dy)` steps, in the authors' order.
 pub const ACTIONS: [(i64, i64); 4] = [(0, 1), (1, 0), (0, -1), (-1, 0)];
 
+/// The actions' names, in the same order (the authors' names in `(x, y)`; with row `x` drawn
+/// downwards, "up" moves down the image).
+pub const ACTION_NAMES: [&str; 4] = ["right", "up", "left", "down"];
+
 /// Number of actions.
 pub const N_ACTIONS: usize = 4;
 

@@ -7,7 +7,7 @@ mod simd;
 pub mod svf;
 pub mod value;
 
-pub use grid::{Cell, Grid, ACTIONS, N_ACTIONS};
+pub use grid::{Cell, Grid, ACTIONS, ACTION_NAMES, N_ACTIONS};
 pub use policy::{Policy, SoftmaxSchedule};
 pub use value::{value_iteration, Backup, Sweep, ValueIterationConfig, ValueResult};
 
