@@ -5,10 +5,11 @@
 //! the ten input channels, the reward map, value-iteration result, the policy (one plane per
 //! action), the expected and demonstrated visitation and their difference (the gradient seed)
 //! and the stage-one feature maps, as JSON arrays and PNG heatmaps; its past and future paths
-//! (`sample.json`); per-layer activation statistics; per-parameter gradient norms, weight norms and the size of the optimizer's
-//! update; and `tape.txt` (and `tape.json`), the tape of the step — every op with its inputs,
-//! shape, value norm and gradient norm. At the end of a traced run, `trace/index.html` shows
-//! every traced step in one self-contained page ([`crate::viewer`]).
+//! (`sample.json`); per-layer activation statistics; per-parameter gradient norms, weight norms
+//! and the size of the optimizer's update; and `tape.txt` (and `tape.json`), the tape of the
+//! step — every op with its inputs, shape, value norm and gradient norm. At the end of a traced
+//! run, `trace/index.html` shows every traced step in one self-contained page
+//! ([`crate::viewer`]).
 
 use crate::autograd::{Grads, Tape, Var};
 use crate::error::{Error, Result};

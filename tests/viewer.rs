@@ -107,7 +107,13 @@ fn selftest(browser: &str, page: &Path, cell: (i64, i64)) -> Value {
     let work = page.with_extension(format!("chromium-{}", cell.0 * 1000 + cell.1));
     let _ = std::fs::remove_dir_all(&work);
     std::fs::create_dir_all(&work).unwrap();
-    let url = format!("file://{}#selftest&x={}&y={}", page.canonicalize().unwrap().display(), cell.0, cell.1);
+    let url = format!(
+        "file://{}{}&x={}&y={}",
+        page.canonicalize().unwrap().display(),
+        kinirl::viewer::SELFTEST,
+        cell.0,
+        cell.1
+    );
     let (dom_path, log_path) = (work.join("dom.html"), work.join("stderr.txt"));
     let mut child = Command::new(browser)
         .args([

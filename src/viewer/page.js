@@ -170,7 +170,9 @@
     ctx.putImageData(img, 0, 0);
     box.append(bar);
     const ticks = el("div", { class: "ticks" });
-    for (const t of [0, 0.25, 0.5, 0.75, 1]) ticks.append(el("span", {}, s.flat ? (t === 0 ? fmt(s.value(0)) : "") : fmt(s.value(t))));
+    for (const t of [0, 0.25, 0.5, 0.75, 1]) {
+      ticks.append(el("span", {}, s.flat ? (t === 0 ? fmt(s.value(0)) : "") : fmt(s.value(t))));
+    }
     box.append(ticks);
     const how = {
       linear: "linear from the map's minimum to its maximum",
@@ -279,8 +281,12 @@
     paint(heat, entry);
     legend($("legend"), entry);
     drawOverlay();
-    for (const f of document.querySelectorAll("#maps figure")) f.classList.toggle("selected", f.dataset.map === state.main);
-    for (const r of document.querySelectorAll("#readout-table tr[data-map]")) r.classList.toggle("current", r.dataset.map === state.main);
+    for (const f of document.querySelectorAll("#maps figure")) {
+      f.classList.toggle("selected", f.dataset.map === state.main);
+    }
+    for (const r of document.querySelectorAll("#readout-table tr[data-map]")) {
+      r.classList.toggle("current", r.dataset.map === state.main);
+    }
   }
 
   function cellAt(canvas, e) {
@@ -328,7 +334,9 @@
       const entry = maps[name];
       paint(t.canvas, entry);
       const s = entry && entry.scale;
-      t.range.textContent = !s ? "—" : s.flat ? "constant " + fmt(s.value(0)) : fmt(s.value(0)) + " … " + fmt(s.value(1));
+      if (!s) t.range.textContent = "—";
+      else if (s.flat) t.range.textContent = "constant " + fmt(s.value(0));
+      else t.range.textContent = fmt(s.value(0)) + " … " + fmt(s.value(1));
     }
   }
 
@@ -350,7 +358,8 @@
         table.append(tr);
       }
       const tr = el("tr", { "data-map": m.name });
-      tr.append(el("td", { class: "swatch" }), el("td", {}, m.title), el("td", { class: "value", "data-map": m.name }, "—"));
+      const value = el("td", { class: "value", "data-map": m.name }, "—");
+      tr.append(el("td", { class: "swatch" }), el("td", {}, m.title), value);
       tr.addEventListener("click", () => selectMap(m.name));
       table.append(tr);
     }
@@ -400,7 +409,9 @@
     const table = $("tape");
     table.textContent = "";
     const head = el("tr");
-    for (const h of ["node", "op", "inputs", "shape", "|x|", "|dL/dx|", "parameter / layer"]) head.append(el("th", {}, h));
+    for (const h of ["node", "op", "inputs", "shape", "|x|", "|dL/dx|", "parameter / layer"]) {
+      head.append(el("th", {}, h));
+    }
     table.append(head);
     for (const n of tape) {
       const tr = el("tr");
@@ -443,7 +454,8 @@
         const p = pos(v);
         const yb = y + 4 + 11 * k;
         if (p !== null) {
-          s.append(svg("rect", { x: Math.min(zero, p), y: yb, width: Math.max(1, Math.abs(p - zero)), height: 9, fill: sr.colour }));
+          const w = Math.max(1, Math.abs(p - zero));
+          s.append(svg("rect", { x: Math.min(zero, p), y: yb, width: w, height: 9, fill: sr.colour }));
         }
         s.append(svg("text", { x: (p === null ? zero : Math.max(zero, p)) + 4, y: yb + 8, "font-size": 10 }, fmt(v)));
       });
@@ -513,7 +525,8 @@
       const yv = log ? Math.pow(10, y0 + ((y1 - y0) * i) / 4) : y0 + ((y1 - y0) * i) / 4;
       s.append(svg("text", { x: m.l - 4, y: py(yv) + 4, "text-anchor": "end" }, fmt(yv)));
     }
-    s.append(svg("text", { x: (m.l + width) / 2, y: height - 4, "text-anchor": "middle" }, "step" + (log ? " (values on a log scale)" : "")));
+    const xlabel = "step" + (log ? " (values on a log scale)" : "");
+    s.append(svg("text", { x: (m.l + width) / 2, y: height - 4, "text-anchor": "middle" }, xlabel));
     for (const t of DATA.traced_steps) {
       const k = SHOWN_STEPS.indexOf(t);
       const cls = "marker" + (k >= 0 ? " shown" : "") + (k === state.frame ? " current" : "");
@@ -549,14 +562,17 @@
       { name: "train (batch)", values: c.nll, colour: "#0072b2" },
       { name: "validation", values: c.val_nll, colour: "#d55e00", dots: true },
     ], false));
-    box.append(lineChart("gradient norm ‖∇θ‖", [{ name: "all parameters", values: c.grad_norm, colour: "#009e73" }], true));
+    box.append(lineChart("gradient norm ‖∇θ‖", [
+      { name: "all parameters", values: c.grad_norm, colour: "#009e73" },
+    ], true));
   }
 
   // ---- steps and controls ------------------------------------------------------------------
   function setFrame(i) {
     state.frame = Math.max(0, Math.min(FRAMES.length - 1, i));
     $("slider").value = String(state.frame);
-    $("step-label").textContent = FRAMES[state.frame].label + " (" + (state.frame + 1) + " of " + FRAMES.length + " shown)";
+    const label = FRAMES[state.frame].label;
+    $("step-label").textContent = label + " (" + (state.frame + 1) + " of " + FRAMES.length + " shown)";
     drawMain();
     drawThumbnails();
     showCell();
@@ -656,7 +672,13 @@
     const snapshot = () => {
       const values = {};
       for (const td of document.querySelectorAll("#readout-table td.value")) values[td.dataset.map] = td.textContent;
-      return { label: FRAMES[state.frame].label, cell: cell(), cell_text: $("cell-label").textContent, policy: $("policy-line").textContent, values };
+      return {
+        label: FRAMES[state.frame].label,
+        cell: cell(),
+        cell_text: $("cell-label").textContent,
+        policy: $("policy-line").textContent,
+        values,
+      };
     };
     const mouse = (type, c) => {
       const r = overlay.getBoundingClientRect();
@@ -672,7 +694,9 @@
     out.charts = document.querySelectorAll("svg").length;
     out.tape_rows = document.querySelectorAll("#tape tr").length;
     out.info = {};
-    for (const tr of document.querySelectorAll("#info-table tr")) out.info[tr.cells[0].textContent] = tr.cells[1].textContent;
+    for (const tr of document.querySelectorAll("#info-table tr")) {
+      out.info[tr.cells[0].textContent] = tr.cells[1].textContent;
+    }
     mouse("mousemove", at);
     out.hover = snapshot();
     mouse("click", at);

@@ -230,7 +230,9 @@ mod tests {
         write("reward.json", map.clone());
         write("input_channels.json", serde_json::json!(vec![map.clone(); 10]));
         write("stage_one_features.json", serde_json::json!(vec![map; 3]));
-        let sample = serde_json::json!({"source": "s.mat", "kappa": 0.0, "vx": 0.1, "vy": 0.2, "past": [[0, 0]], "future": [[0, 1], [1, 1]]});
+        let sample = serde_json::json!({
+            "source": "s.mat", "kappa": 0.0, "vx": 0.1, "vy": 0.2, "past": [[0, 0]], "future": [[0, 1], [1, 1]],
+        });
         write("sample.json", sample);
         write("tape.json", serde_json::json!([]));
         write("layers.json", serde_json::json!({"activations": {}, "parameters": []}));
