@@ -1,7 +1,7 @@
 //! The interactive viewer: every traced step (`trace/index.html`) and every prediction
 //! (`prediction.html`) as one self-contained HTML page — data, script and styles inline, no
 //! server, no network access (a content security policy forbids any fetch), opened from disk
-//! in any browser.
+//! in a browser.
 //!
 //! A page shows maps on the grid (input channels, reward, value, the policy per action and as
 //! arrows, visitation and the gradient seed, stage-one features) with colour legends in
@@ -12,8 +12,9 @@
 //! build step); its self-test (`#selftest`, see [`SELFTEST`]) is what the browser tests run.
 //!
 //! Maps are inlined as little-endian `f32`, base64-encoded: 6400 cells cost 34 KB, about a
-//! sixth of their JSON text. A page is capped at [`PAGE_CAP_BYTES`]; a trace with more steps
-//! than fit shows evenly spaced ones and says so on the page and on stderr.
+//! fifth of trace's pretty-printed JSON of them (values below `f32`'s range show as 0). A page
+//! is capped at [`PAGE_CAP_BYTES`]; a trace with more steps than fit shows evenly spaced ones
+//! and says so on the page and on stderr.
 
 mod prediction;
 mod steps;
@@ -37,8 +38,8 @@ const SCRIPT: &str = include_str!("page.js");
 /// into `<pre id="selftest-result">` (read back with Chromium's `--dump-dom`).
 pub const SELFTEST: &str = "#selftest";
 
-/// Largest page written, in bytes (50 MB: about 32 traced steps of the 80 × 80 network, which
-/// a browser opens in a few seconds). At least one step is always shown.
+/// Largest page written, in bytes (50 MB: about 32 traced steps of the 80 × 80 network, at
+/// about 1.5 MB each). At least one step is always shown.
 pub const PAGE_CAP_BYTES: usize = 50_000_000;
 
 /// How a map's values become colours.
