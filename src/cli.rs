@@ -25,8 +25,9 @@ pub enum Command {
         /// Output `.safetensors` file.
         output: PathBuf,
     },
-    /// Predict one sample: reward, value and visitation maps (JSON + PNG), and NLL and
-    /// Hausdorff distance when the sample has a future path.
+    /// Predict one sample: reward, value and visitation maps (JSON + PNG, and
+    /// `prediction.html`, an interactive viewer), and NLL and Hausdorff distance when the
+    /// sample has a future path.
     Predict {
         /// The sample (`.mat` in the authors' layout).
         #[arg(long)]
@@ -97,7 +98,7 @@ pub enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Trace every N steps: reward, value, policy, visitation, activations, gradients and
-        /// the tape, as JSON and PNG under OUT/trace/.
+        /// the tape, as JSON and PNG under OUT/trace/, and OUT/trace/index.html to view them.
         #[arg(long)]
         trace_every: Option<u64>,
         /// Trace these steps (comma-separated).

@@ -6,7 +6,7 @@ use crate::data::features::{input_channels, FeatureConfig, Kinematics, Normalisa
 use crate::data::sample::{PathPolicy, Sample};
 use crate::error::{Error, Result};
 use crate::irl;
-use crate::mdp::{self, svf, Policy, ValueIterationConfig, ValueResult};
+use crate::mdp::{self, svf, Cell, Policy, ValueIterationConfig, ValueResult};
 use crate::method::{self, Objective};
 use crate::metrics::{self, Nll, SampledMetrics};
 use crate::nn::checkpoint::load_weights;
@@ -66,7 +66,9 @@ pub struct Prediction {
     pub value: ValueResult,
     /// The policy.
     pub policy: Policy,
-    /// Expected visitation over `horizon` steps from the vehicle's cell.
+    /// The vehicle's cell, where the visitation starts: the future's first cell, or the centre.
+    pub start: Cell,
+    /// Expected visitation over `horizon` steps from `start`.
     pub svf: Vec<f64>,
     /// Horizon of `svf`: the future path's length, or the past path's when there is no future.
     pub horizon: usize,
@@ -104,7 +106,7 @@ pub fn predict(net: &Network, sample: &Sample, norm: &Normalisation, cfg: &Predi
             Some(metrics::sampled_metrics(std::slice::from_ref(&policy), future, cfg.samples, cfg.k, &mut rng)?),
         )
     };
-    Ok(Prediction { input, kinematics, reward, value, policy, svf, horizon, nll, sampled })
+    Ok(Prediction { input, kinematics, reward, value, policy, start, svf, horizon, nll, sampled })
 }
 
 impl fmt::Display for Prediction {
@@ -167,5 +169,6 @@ pub fn predict_files(
     }
     let all: Vec<Image> = panels.iter().map(|(_, i)| i.upscale(4)).collect();
     Image::grid(&all, 4, 8).save_png(&out.join("overview.png"))?;
+    crate::viewer::write_prediction_viewer(&out.join("prediction.html"), &s, &p, cfg)?;
     Ok(p)
 }

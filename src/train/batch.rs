@@ -25,6 +25,8 @@ use rayon::prelude::*;
 pub struct Prepared {
     /// Ten input channels.
     pub input: Tensor<f32>,
+    /// The (augmented) past path.
+    pub past: Vec<Cell>,
     /// The (augmented) future path.
     pub future: Vec<Cell>,
     /// Where it came from.
@@ -53,7 +55,12 @@ pub fn prepare(items: &[&Item], cfg: &RunConfig, data: &Dataset, rng_key: Option
             if more_kin {
                 kinematics_only(&mut input);
             }
-            Ok(Prepared { input, future: sample.future.cells, source: sample.source.display().to_string() })
+            Ok(Prepared {
+                input,
+                past: sample.past.cells,
+                future: sample.future.cells,
+                source: sample.source.display().to_string(),
+            })
         })
         .collect()
 }

@@ -253,6 +253,8 @@ impl<'a> Trainer<'a> {
                     after: &self.net.params,
                     params: &t.params,
                     source: &batch[0].source,
+                    past: &batch[0].past,
+                    future: &batch[0].future,
                 },
             )?;
         }
@@ -333,6 +335,7 @@ impl<'a> Trainer<'a> {
         if !best_checkpoint(&self.out).is_file() {
             self.checkpoint()?;
         }
+        crate::trace::write_viewer(&self.out, &self.trace)?;
         let done = (self.step - first).max(1);
         let summary = TrainSummary {
             steps: self.step,
