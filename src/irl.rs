@@ -73,28 +73,49 @@ mod tests {
     use super::*;
     use crate::mdp::Backup;
 
-    /// Plain gradient descent on a free reward table with the max-ent seed: on a tiny MDP
-    /// whose demonstrations follow a known path, the SVF gap shrinks and the NLL falls.
-    #[test]
-    fn maxent_gradient_drives_the_svf_gap_down_on_a_tiny_mdp() {
+    /// Plain gradient descent on a free reward table with the max-ent seed, on a tiny MDP
+    /// whose demonstrations run from (3, 0) straight along row 3 to the right: returns the
+    /// first and last step's sample and the learned reward.
+    fn descend(backup: Backup, beta: f64, lr: f64, steps: usize) -> (IrlSample, IrlSample, Vec<f64>) {
         let g = Grid::square(7);
-        // Demonstrations: from (3, 0) straight along row 3 to the right.
         let demo: Vec<Cell> = (0..7).map(|y| (3, y)).collect();
-        let vi = ValueIterationConfig { tolerance: 1e-8, backup: Backup::Soft, ..Default::default() };
+        let vi = ValueIterationConfig { tolerance: 1e-8, backup, ..Default::default() };
         let mut reward = vec![0.0; g.len()];
-        let first = irl_sample(g, &reward, &demo, &vi, 1.0, "t").unwrap();
+        let first = irl_sample(g, &reward, &demo, &vi, beta, "t").unwrap();
         let mut last = first.clone();
-        for _ in 0..300 {
-            last = irl_sample(g, &reward, &demo, &vi, 1.0, "t").unwrap();
+        for _ in 0..steps {
+            last = irl_sample(g, &reward, &demo, &vi, beta, "t").unwrap();
             for (r, s) in reward.iter_mut().zip(last.seed()) {
-                *r -= 0.05 * s;
+                *r -= lr * s;
             }
         }
+        (first, last, reward)
+    }
+
+    /// The SVF gap shrinks, the NLL falls, and the learned reward is highest along the
+    /// demonstrated row.
+    fn assert_descends(first: &IrlSample, last: &IrlSample, reward: &[f64]) {
+        let g = Grid::square(7);
         assert!(last.svf_gap() < 0.25 * first.svf_gap(), "gap {} → {}", first.svf_gap(), last.svf_gap());
         assert!(last.nll.value < 0.5 * first.nll.value, "nll {} → {}", first.nll.value, last.nll.value);
-        // The learned reward is highest along the demonstrated row.
-        let on: f64 = demo.iter().map(|&c| reward[g.index(c)]).sum::<f64>() / 7.0;
+        let on: f64 = (0..7).map(|y| reward[g.index((3, y))]).sum::<f64>() / 7.0;
         let off: f64 = (0..7).map(|y| reward[g.index((0, y))]).sum::<f64>() / 7.0;
-        assert!(on > off);
+        assert!(on > off, "on the row {on}, off it {off}");
+    }
+
+    #[test]
+    fn maxent_gradient_drives_the_svf_gap_down_on_a_tiny_mdp() {
+        let (first, last, reward) = descend(Backup::Soft, 1.0, 0.05, 300);
+        assert_descends(&first, &last, &reward);
+    }
+
+    /// The same with the default configuration's backup and temperature: the authors' backup
+    /// (r(s') counted twice in the policy) at β = 20, the setting every experiment trains with.
+    #[test]
+    fn maxent_gradient_descends_with_the_authors_backup_at_the_default_beta() {
+        let beta = crate::config::MdpConfig::default().softmax.start;
+        assert_eq!(crate::config::MdpConfig::default().backup, Backup::Authors);
+        let (first, last, reward) = descend(Backup::Authors, beta, 0.01, 300);
+        assert_descends(&first, &last, &reward);
     }
 }
