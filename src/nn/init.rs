@@ -5,9 +5,11 @@
 //! * PyTorch's default `Conv2d` weights: `kaiming_uniform_(a = √5)`, i.e. `U(±1/√fan_in)`.
 //! * Biases: PyTorch's default `U(±1/√fan_in)`.
 //!
-//! The authors call `init_weights()`, which applies Kaiming-normal to the stage-one convs only;
-//! stage two keeps PyTorch's default. [`InitScheme::Authors`] reproduces that;
-//! [`InitScheme::Kaiming`] applies Kaiming-normal everywhere.
+//! The authors call `init_weights()`, which applies Kaiming-normal to the convs of their
+//! `feat_block` — stage one, and in the environment-only network (`OnlyEnvDilated`) also its
+//! 1 × 1 output conv, which lives there; stage two keeps PyTorch's default.
+//! [`InitScheme::Authors`] reproduces that; [`InitScheme::Kaiming`] applies Kaiming-normal
+//! everywhere.
 
 use super::network::ConvLayer;
 use crate::tensor::Tensor;
@@ -19,7 +21,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum InitScheme {
-    /// As the authors' `init_weights()`: Kaiming-normal in stage one, PyTorch defaults after.
+    /// As the authors' `init_weights()`: Kaiming-normal in `feat_block` (stage one, and the
+    /// environment-only head), PyTorch defaults in stage two.
     Authors,
     /// Kaiming-normal for every conv.
     Kaiming,

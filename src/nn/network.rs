@@ -185,7 +185,9 @@ impl Network {
         let mut names = Vec::new();
         let mut params = Vec::new();
         for (i, layer) in stage_one.iter().chain(&stage_two).enumerate() {
-            let kaiming = scheme == InitScheme::Kaiming || i < stage_one.len();
+            // The authors' `init_weights()` draws every conv of `feat_block` from Kaiming-normal:
+            // stage one, and the environment-only network's head (`feat_block.12`).
+            let kaiming = scheme == InitScheme::Kaiming || layer.name.starts_with("feat_block.");
             let (w, b) = init_conv(layer, kaiming, seed, i as u64);
             names.push(format!("{}.weight", layer.name));
             params.push(w);
@@ -313,6 +315,22 @@ mod tests {
         )
         .unwrap();
         assert_eq!(bc.params[14].shape(), &[4, 64, 1, 1]);
+    }
+
+    /// As the authors' `init_weights()`, which walks `feat_block`: the environment-only head
+    /// `feat_block.12` is Kaiming-normal (std √2/5 for its 25 inputs, so some weights exceed
+    /// PyTorch's default bound 1/5), the two-stage network's stage two keeps the default.
+    #[test]
+    fn authors_init_is_kaiming_normal_in_feat_block_only() {
+        let max_abs = |net: &Network, name: &str| {
+            let i = net.names.iter().position(|n| n == name).unwrap();
+            net.params[i].data().iter().fold(0.0f32, |m, &x| m.max(x.abs()))
+        };
+        let env_cfg = NetworkConfig { kind: NetworkKind::EnvOnly, ..NetworkConfig::default() };
+        let env = Network::new(env_cfg, InitScheme::Authors, 0).unwrap();
+        assert!(max_abs(&env, "feat_block.12.weight") > 0.2, "the head is not Kaiming-normal");
+        let ours = Network::new(NetworkConfig::default(), InitScheme::Authors, 0).unwrap();
+        assert!(max_abs(&ours, "regression_block.6.weight") <= 1.0 / 8.0, "stage two is not PyTorch's default");
     }
 
     #[test]
