@@ -10,8 +10,14 @@
 //!   `h(A, B) = max_{a∈A} min_{b∈B} |a − b|`, averaged over N sampled paths (default 1000).
 //!   Samples start at the path's first cell and take as many steps as the path has points, as
 //!   the authors' `traj_sample`.
-//! * Beyond the paper: ADE/FDE (time-aligned mean and final displacement) of the sampled paths,
-//!   and their minimum over the first K samples.
+//! * Beyond the paper: ADE/FDE, the mean and final displacement of predicted paths, and their
+//!   minimum over the first K samples. Both paths move one cell per step from the same start,
+//!   and point `k` of the prediction is compared with point `k` of the demonstration, for
+//!   `k = 1 … n − 1` (`n` points on the demonstration; the common start `k = 0` is left out):
+//!   aligned in steps, not in time — a forecast at another speed is compared with the
+//!   demonstration's point of the same step count. FDE is the displacement at `k = n − 1`. A
+//!   prediction shorter than the demonstration (the EKF's mean path, which ends at its horizon
+//!   or the grid's edge) is held at its last point.
 //! * [`mean_ci`]: a mean with its 95% confidence interval (Student t).
 
 use crate::error::{Error, Result};
@@ -83,7 +89,7 @@ pub struct SampledMetrics {
     pub hausdorff_mean: f64,
     /// Its standard deviation over the samples.
     pub hausdorff_std: f64,
-    /// Mean time-aligned displacement, averaged over samples.
+    /// Mean step-aligned displacement (after the common start), averaged over samples.
     pub ade: f64,
     /// Final displacement (at the demo's last point), averaged over samples.
     pub fde: f64,
@@ -123,9 +129,9 @@ pub fn score_paths(paths: &[Vec<Cell>], demo: &[Cell], k: usize) -> SampledMetri
     let last = demo.len() - 1;
     for p in paths {
         h.push(hausdorff(demo, p));
-        let steps = demo.len().min(p.len());
-        ade.push((0..steps).map(|t| dist(demo[t], p[t])).sum::<f64>() / steps as f64);
-        fde.push(dist(demo[last], p[last.min(p.len() - 1)]));
+        let at = |k: usize| p[k.min(p.len() - 1)];
+        ade.push((1..demo.len()).map(|k| dist(demo[k], at(k))).sum::<f64>() / last.max(1) as f64);
+        fde.push(dist(demo[last], at(last)));
     }
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let hm = mean(&h);
@@ -248,13 +254,18 @@ mod tests {
         // (3,4)↔(0,2)
     }
 
+    /// ADE over points 1 … n − 1 (the common start left out), step-aligned; a short
+    /// prediction is held at its last point.
     #[test]
     fn displacement_metrics_of_a_known_forecast() {
         let demo = [(0, 0), (0, 1), (0, 2)];
         let m = score_paths(&[vec![(0, 0), (1, 1), (2, 2), (2, 3)], demo.to_vec()], &demo, 1);
-        assert!((m.ade - (0.0 + 1.0 + 2.0) / 3.0 / 2.0).abs() < 1e-12);
+        assert!((m.ade - (1.0 + 2.0) / 2.0 / 2.0).abs() < 1e-12, "{}", m.ade);
         assert!((m.fde - 1.0).abs() < 1e-12);
-        assert!((m.min_ade_k - 1.0).abs() < 1e-12);
+        assert!((m.min_ade_k - 1.5).abs() < 1e-12);
+        let short = score_paths(&[vec![(0, 0), (1, 0)]], &demo, 1);
+        assert!((short.ade - (2f64.sqrt() + 5f64.sqrt()) / 2.0).abs() < 1e-12, "{}", short.ade);
+        assert!((short.fde - 5f64.sqrt()).abs() < 1e-12);
     }
 
     #[test]
