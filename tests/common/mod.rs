@@ -3,9 +3,15 @@
 
 use std::path::PathBuf;
 
-/// The authors' reference data, or `None` after saying loudly that it is missing.
+/// The authors' reference data, or `None` after saying loudly that it is missing — outside CI.
+/// Under CI (`CI=true`) a missing reference folder fails the test: CI must check the fidelity.
 pub fn reference_dir(test: &str) -> Option<PathBuf> {
-    kinirl::io::reference_dir(test)
+    let found = kinirl::io::reference_dir(test);
+    assert!(
+        found.is_some() || std::env::var("CI").as_deref() != Ok("true"),
+        "`{test}`: the authors' reference data is missing, and CI=true: CI must provide it (KINIRL_REFERENCE_DIR, .ci/run)"
+    );
+    found
 }
 
 /// The golden file as JSON.
