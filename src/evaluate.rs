@@ -2,19 +2,23 @@
 //!
 //! Per sample: the NLL of the demonstrated future path; the mean symmetric Hausdorff distance
 //! between it and paths sampled from the method's policy (1000 by default); ADE/FDE of those
-//! samples and their minimum over the first K. For the EKF the Hausdorff distance reported (as
-//! in the paper) is that of its mean path; its sampled-path figures are recorded as well.
+//! samples and their minimum over the first K (see [`crate::metrics`] for how they are
+//! aligned). Every metric of a method comes from one prediction: for the EKF, the Hausdorff
+//! distance (as in the paper), ADE and FDE are those of its mean path and the NLL that of the
+//! grid policy of the same Gaussian; paths sampled from that policy are scored separately (the
+//! "sampled policy" figures).
 //! Summaries give means with 95% intervals over samples, overall and broken down by
 //! trajectory type and situation. Samples whose NLL is infinite (a zero-probability step) are
 //! counted and reported, never averaged in.
 
+use crate::baselines::ekf;
 use crate::config::RunConfig;
 use crate::data::dataset::{Dataset, Item};
 use crate::data::features::Normalisation;
 use crate::data::sample::Sample;
 use crate::data::schema::Split;
 use crate::error::Result;
-use crate::method::Method;
+use crate::method::{Method, MethodKind};
 use crate::metrics::{self, mean_ci, MeanCi, Nll, SampledMetrics};
 use crate::progress::Progress;
 use serde::{Deserialize, Serialize};
@@ -32,12 +36,19 @@ pub struct SampleResult {
     pub situation: Option<String>,
     /// NLL of the future path.
     pub nll: Nll,
-    /// The Hausdorff distance reported for this method (mean over samples, or the EKF's mean path).
+    /// The Hausdorff distance reported for this method (of [`SampleResult::reported`]).
     pub hausdorff: f64,
     /// Sampled-path metrics.
     pub sampled: SampledMetrics,
     /// The EKF's mean-path metrics.
     pub mean_path: Option<SampledMetrics>,
+}
+
+impl SampleResult {
+    /// The paths whose metrics are reported: the EKF's mean path, else the sampled paths.
+    pub fn reported(&self) -> &SampledMetrics {
+        self.mean_path.as_ref().unwrap_or(&self.sampled)
+    }
 }
 
 /// Samples forecast together (one network batch).
@@ -92,26 +103,38 @@ pub fn evaluate_split(
     let ds = Dataset::load(data, crate::data::sample::PathPolicy::Error)?;
     let items = ds.split(split);
     let mut reports = Vec::new();
+    let mut fits = BTreeMap::new();
     let mut csv = String::from(
-        "method,id,trajectory_type,situation,nll,zero_probability_steps,hausdorff,ade,fde,min_ade,min_fde\n",
+        "method,id,trajectory_type,situation,nll,zero_probability_steps,hausdorff,ade,fde,min_ade,min_fde,\
+         sampled_hausdorff,sampled_ade,sampled_fde\n",
     );
     let mut progress = Progress::new("evaluate", specs.len() as u64);
     for spec in specs {
-        let (name, method) = Method::from_spec(spec)?;
+        let (name, mut method) = Method::from_spec(spec)?;
+        if method.kind() == MethodKind::Ekf {
+            let val: Vec<&Sample> = ds.split(Split::Val).iter().map(|i| &i.sample).collect();
+            let (settings, fit) = ekf::settings(&val, &cfg.evaluate.ekf)?;
+            method = Method::ekf(settings);
+            fits.insert(name.clone(), fit);
+        }
         let results = evaluate(&method, items, &ds.norm, cfg, seed)?;
         for r in &results {
+            let (rep, s) = (r.reported(), &r.sampled);
             csv.push_str(&format!(
-                "{name},{},{},{},{},{},{},{},{},{},{}\n",
+                "{name},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
                 r.id,
                 r.trajectory_type,
                 r.situation.clone().unwrap_or_default(),
                 r.nll.value,
                 r.nll.zero_probability_steps,
                 r.hausdorff,
-                r.sampled.ade,
-                r.sampled.fde,
-                r.sampled.min_ade_k,
-                r.sampled.min_fde_k
+                rep.ade,
+                rep.fde,
+                rep.min_ade_k,
+                rep.min_fde_k,
+                s.hausdorff_mean,
+                s.ade,
+                s.fde
             ));
         }
         reports.push(MethodReport::new(&name, &results));
@@ -123,7 +146,8 @@ pub fn evaluate_split(
     crate::io::write_atomic(&out.join("samples.csv"), csv.as_bytes())?;
     let json = serde_json::json!({
         "data": data.display().to_string(), "split": split, "methods": specs, "config": cfg,
-        "code_version": crate::io::code_version(), "reports": reports,
+        "code_version": crate::io::code_version(), "git_commit": crate::io::git_commit(), "reports": reports,
+        "ekf_fit": fits,
     });
     crate::io::write_json_atomic(&out.join("results.json"), &json)?;
     Ok(table)
@@ -148,6 +172,21 @@ pub struct Summary {
     pub min_ade: MeanCi,
     /// Minimum FDE over K samples.
     pub min_fde: MeanCi,
+    /// The paths sampled from the method's policy, for a method whose reported paths are
+    /// others (the EKF's mean path).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sampled_policy: Option<PathSummary>,
+}
+
+/// Means and intervals of the path metrics of one group of samples.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PathSummary {
+    /// Hausdorff distance.
+    pub hausdorff: MeanCi,
+    /// ADE.
+    pub ade: MeanCi,
+    /// FDE.
+    pub fde: MeanCi,
 }
 
 impl Summary {
@@ -155,15 +194,21 @@ impl Summary {
     pub fn of(results: &[&SampleResult]) -> Summary {
         let pick = |f: &dyn Fn(&SampleResult) -> f64| mean_ci(&results.iter().map(|r| f(r)).collect::<Vec<_>>());
         let finite: Vec<f64> = results.iter().map(|r| r.nll.value).filter(|v| v.is_finite()).collect();
+        let sampled_policy = results.iter().any(|r| r.mean_path.is_some()).then(|| PathSummary {
+            hausdorff: pick(&|r| r.sampled.hausdorff_mean),
+            ade: pick(&|r| r.sampled.ade),
+            fde: pick(&|r| r.sampled.fde),
+        });
         Summary {
             samples: results.len(),
             nll: mean_ci(&finite),
             infinite_nll: results.len() - finite.len(),
             hausdorff: pick(&|r| r.hausdorff),
-            ade: pick(&|r| r.sampled.ade),
-            fde: pick(&|r| r.sampled.fde),
-            min_ade: pick(&|r| r.sampled.min_ade_k),
-            min_fde: pick(&|r| r.sampled.min_fde_k),
+            ade: pick(&|r| r.reported().ade),
+            fde: pick(&|r| r.reported().fde),
+            min_ade: pick(&|r| r.reported().min_ade_k),
+            min_fde: pick(&|r| r.reported().min_fde_k),
+            sampled_policy,
         }
     }
 }
@@ -226,6 +271,15 @@ pub fn markdown(reports: &[MethodReport], title: &str) -> String {
             o.min_ade.display(2),
             o.min_fde.display(2)
         ));
+        if let Some(p) = &o.sampled_policy {
+            s.push_str(&format!(
+                "| {}: {SAMPLED_POLICY} | | {} | {} | {} | | |\n",
+                r.method,
+                p.hausdorff.display(2),
+                p.ade.display(2),
+                p.fde.display(2)
+            ));
+        }
     }
     for (name, pick) in [
         (
@@ -262,6 +316,10 @@ pub fn markdown(reports: &[MethodReport], title: &str) -> String {
     }
     s
 }
+
+/// The label of the figures of paths sampled from a method's policy when its reported paths
+/// are others (the EKF's mean path).
+pub const SAMPLED_POLICY: &str = "paths sampled from its policy";
 
 /// Uniform-policy NLL of a path with `n` points, `log 4 · (n − 1) / n` (the paper's Random row).
 pub fn uniform_nll(n: usize) -> f64 {

@@ -159,18 +159,21 @@ impl Forecast {
     }
 }
 
-/// A method ready to forecast: its kind and, for trained methods, its network.
+/// A method ready to forecast: its kind and, for trained methods, its network; for the EKF,
+/// optionally its settings (fitted on the validation split, see [`ekf::fit`]).
 #[derive(Clone, Debug)]
 pub struct Method {
     kind: MethodKind,
     net: Option<Network>,
+    ekf: Option<ekf::EkfConfig>,
 }
 
 impl Method {
-    /// A method without parameters (random, EKF).
+    /// A method without parameters (random, EKF); the EKF then uses the run configuration's
+    /// `evaluate.ekf` settings as they are.
     pub fn untrained(kind: MethodKind) -> Result<Method> {
         match kind.training() {
-            None => Ok(Method { kind, net: None }),
+            None => Ok(Method { kind, net: None, ekf: None }),
             Some(_) => {
                 Err(Error::invalid(format!("method `{}`", kind.name()), "needs a trained network (a checkpoint)"))
             }
@@ -179,7 +182,13 @@ impl Method {
 
     /// A trained network, as the method its kind belongs to.
     pub fn trained(net: Network) -> Method {
-        Method { kind: MethodKind::of_network(net.config.kind), net: Some(net) }
+        Method { kind: MethodKind::of_network(net.config.kind), net: Some(net), ekf: None }
+    }
+
+    /// The EKF with these settings (e.g. fitted ones, see [`ekf::settings`]), whatever the run
+    /// configuration's.
+    pub fn ekf(settings: ekf::EkfConfig) -> Method {
+        Method { kind: MethodKind::Ekf, net: None, ekf: Some(settings) }
     }
 
     /// The method of a kinirl checkpoint.
@@ -246,7 +255,7 @@ impl Method {
                 .par_iter()
                 .enumerate()
                 .map(|(i, s)| {
-                    let f = ekf::forecast(s, &cfg.evaluate.ekf)?;
+                    let f = ekf::forecast(s, self.ekf.as_ref().unwrap_or(&cfg.evaluate.ekf))?;
                     score(i, Forecast { policies: f.policies, mean_path: Some(f.mean_path) })
                 })
                 .collect(),

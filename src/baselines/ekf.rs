@@ -16,11 +16,19 @@
 //! position at `bᵢ` given the position `c(s)` at `aᵢ`: `N(m(s), C)`. From any cell `s`, step `i`
 //! moves to the neighbour `s'` with probability `∝ N(c(s'); m(s), C + σ²_cell I)`. That policy
 //! gives the EKF an NLL and sampled paths like every other method.
+//!
+//! The EKF's free parameters — the spread `σ_cell` and the process noise (`accel_std`,
+//! `steer_rate_std`) — are fitted on the **validation** split, as the trained methods select
+//! their checkpoints there ([`fit`]): a coordinate search from the configured values, trying
+//! each parameter times ¼, ½, 2 and 4 in turn and keeping the setting of lowest mean
+//! validation NLL, twice over the three (so up to 16× from the start). Every setting tried is
+//! recorded in the run's result.
 
 use crate::data::sample::Sample;
 use crate::error::{Error, Result};
 use crate::mdp::grid::{Cell, Grid, N_ACTIONS};
 use crate::mdp::Policy;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// EKF settings.
@@ -43,6 +51,9 @@ pub struct EkfConfig {
     pub cell_std: f64,
     /// Horizon in seconds when the sample has no future time stamps (default 6).
     pub default_horizon_s: f64,
+    /// Fit `cell_std`, `accel_std` and `steer_rate_std` on the validation split, starting from
+    /// the values above (default true; see [`fit`]).
+    pub fit: bool,
 }
 
 impl Default for EkfConfig {
@@ -56,6 +67,7 @@ impl Default for EkfConfig {
             dt: 0.1,
             cell_std: 0.5,
             default_horizon_s: 6.0,
+            fit: true,
         }
     }
 }
@@ -296,6 +308,99 @@ pub fn forecast(sample: &Sample, cfg: &EkfConfig) -> Result<EkfForecast> {
     Ok(EkfForecast { mean_path, policies, speed_mps, steer })
 }
 
+/// One setting tried by [`fit`] and its mean validation NLL.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FitPoint {
+    /// σ_cell (cells).
+    pub cell_std: f64,
+    /// Random-acceleration density (m/s²).
+    pub accel_std: f64,
+    /// Random steering-rate density (rad/s).
+    pub steer_rate_std: f64,
+    /// Mean NLL over the validation samples (`null` when infinite).
+    #[serde(with = "crate::metrics::nan_as_null")]
+    pub val_nll: f64,
+}
+
+/// The fit of the EKF's free parameters on the validation split, as recorded in its result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EkfFit {
+    /// Validation samples it was fitted on.
+    pub samples: usize,
+    /// The settings found (the configuration with the fitted values).
+    pub fitted: EkfConfig,
+    /// Their mean validation NLL.
+    pub val_nll: f64,
+    /// Every setting tried, in order (the first is the configured start).
+    pub tried: Vec<FitPoint>,
+}
+
+/// Multipliers tried around a parameter's current value.
+const FIT_FACTORS: [f64; 4] = [0.25, 0.5, 2.0, 4.0];
+/// Passes over the three parameters.
+const FIT_ROUNDS: usize = 2;
+
+/// The fitted parameter `i` of [`fit`]'s coordinate search.
+fn fitted_param(c: &mut EkfConfig, i: usize) -> &mut f64 {
+    match i {
+        0 => &mut c.cell_std,
+        1 => &mut c.accel_std,
+        _ => &mut c.steer_rate_std,
+    }
+}
+
+/// Fits `cell_std`, `accel_std` and `steer_rate_std` to `val` (the validation samples) by the
+/// coordinate search of the module documentation, from `start`: the setting of lowest mean
+/// NLL wins (the earlier one on ties).
+pub fn fit(val: &[&Sample], start: &EkfConfig) -> Result<EkfFit> {
+    if val.is_empty() {
+        return Err(Error::invalid("EKF fit", "the validation split is empty"));
+    }
+    let mean_nll = |c: &EkfConfig| -> Result<f64> {
+        let nll = val
+            .par_iter()
+            .map(|s| {
+                let f = forecast(s, c)?;
+                Ok(crate::metrics::nll_seq(&f.policies, &s.future.cells, &s.source.display().to_string())?.value)
+            })
+            .collect::<Result<Vec<f64>>>()?;
+        Ok(nll.iter().sum::<f64>() / nll.len() as f64)
+    };
+    let point = |c: &EkfConfig, val_nll: f64| FitPoint {
+        cell_std: c.cell_std,
+        accel_std: c.accel_std,
+        steer_rate_std: c.steer_rate_std,
+        val_nll,
+    };
+    let mut best = start.clone();
+    let mut best_nll = mean_nll(&best)?;
+    let mut tried = vec![point(&best, best_nll)];
+    for _ in 0..FIT_ROUNDS {
+        for i in 0..3 {
+            let base = best.clone();
+            for f in FIT_FACTORS {
+                let mut c = base.clone();
+                *fitted_param(&mut c, i) *= f;
+                let v = mean_nll(&c)?;
+                tried.push(point(&c, v));
+                if v < best_nll {
+                    (best, best_nll) = (c, v);
+                }
+            }
+        }
+    }
+    Ok(EkfFit { samples: val.len(), fitted: best, val_nll: best_nll, tried })
+}
+
+/// The EKF settings a run uses: fitted on `val` when `cfg.fit` is set (with the fit), else `cfg`.
+pub fn settings(val: &[&Sample], cfg: &EkfConfig) -> Result<(EkfConfig, Option<EkfFit>)> {
+    if !cfg.fit {
+        return Ok((cfg.clone(), None));
+    }
+    let f = fit(val, cfg)?;
+    Ok((f.fitted.clone(), Some(f)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -353,5 +458,23 @@ mod tests {
         let f = forecast(&s, &EkfConfig::default()).unwrap();
         assert!(f.steer > 0.02, "steer {}", f.steer);
         assert!(f.mean_path.last().unwrap().1 > 45, "{:?}", f.mean_path.last());
+    }
+
+    /// The coordinate search tries 1 + 2 rounds × 3 parameters × 4 factors settings, records
+    /// them, and never ends worse than it started; on straight constant-speed paths a tighter
+    /// policy than the default wins.
+    #[test]
+    fn the_fit_records_its_search_and_improves_the_validation_nll() {
+        let (a, b) = (sample_on_line(5.0), sample_on_line(3.0));
+        let start = EkfConfig::default();
+        let f = fit(&[&a, &b], &start).unwrap();
+        assert_eq!(f.tried.len(), 1 + FIT_ROUNDS * 3 * FIT_FACTORS.len());
+        assert_eq!((f.tried[0].cell_std, f.tried[0].val_nll.is_finite()), (start.cell_std, true));
+        assert!(f.val_nll < f.tried[0].val_nll, "{} vs {}", f.val_nll, f.tried[0].val_nll);
+        assert_eq!(f.val_nll, f.tried.iter().map(|p| p.val_nll).fold(f64::INFINITY, f64::min));
+        assert_ne!(f.fitted, start);
+        assert!(fit(&[], &start).is_err());
+        let (unfitted, none) = settings(&[&a], &EkfConfig { fit: false, ..start.clone() }).unwrap();
+        assert!(none.is_none() && unfitted.cell_std == start.cell_std);
     }
 }
