@@ -7,7 +7,7 @@ use kinirl::method::MethodKind;
 use std::path::PathBuf;
 
 #[derive(Parser)]
-#[command(name = "kinirl", version = env!("CARGO_PKG_VERSION"), about = "Deep max-ent IRL with kinematics for off-road trajectory forecasting (Zhang et al., CoRL 2018)")]
+#[command(name = "kinirl", version = kinirl::io::VERSION, about = "Deep max-ent IRL with kinematics for off-road trajectory forecasting (Zhang et al., CoRL 2018)")]
 pub struct Cli {
     /// Worker threads (default: all cores). Results do not depend on it.
     #[arg(long, global = true)]

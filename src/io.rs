@@ -45,14 +45,24 @@ pub fn read(path: &Path) -> Result<Vec<u8>> {
     std::fs::read(path).map_err(|e| Error::io(path, e))
 }
 
-/// The code version recorded in every artefact: the crate version plus, when built from a git
-/// checkout, the commit (`KINIRL_GIT_REV`, set by `build.rs`).
+/// The code version recorded in every artefact and compared before anything is reused: the
+/// crate version and the fingerprint of the compiled sources (`KINIRL_SOURCE_HASH`, set by
+/// `build.rs`: everything under `src/`, `Cargo.toml`, `Cargo.lock` and `build.rs`), e.g.
+/// `0.1.0+src.1f0c…`. Two builds with the same version computed from the same code; an edit to
+/// documentation alone keeps it.
 pub fn code_version() -> String {
-    match option_env!("KINIRL_GIT_REV") {
-        Some(rev) if !rev.is_empty() => format!("{}+{}", env!("CARGO_PKG_VERSION"), rev),
-        _ => env!("CARGO_PKG_VERSION").to_string(),
-    }
+    concat!(env!("CARGO_PKG_VERSION"), "+src.", env!("KINIRL_SOURCE_HASH")).to_string()
 }
+
+/// The git commit the binary was built from (`-dirty` when the compiled files differ from it;
+/// empty outside a git checkout): recorded beside the code version, for the reader.
+pub fn git_commit() -> &'static str {
+    env!("KINIRL_GIT_REV")
+}
+
+/// What `kinirl --version` prints: the code version and the git commit.
+pub const VERSION: &str =
+    concat!(env!("CARGO_PKG_VERSION"), "+src.", env!("KINIRL_SOURCE_HASH"), " (git ", env!("KINIRL_GIT_REV"), ")");
 
 /// Where the authors' reference data folder should be: `KINIRL_REFERENCE_DIR`, or
 /// `../shared/reference` beside the crate.

@@ -12,6 +12,7 @@ pub mod error;
 pub mod evaluate;
 pub mod experiment;
 pub mod figures;
+pub mod fingerprint;
 pub mod gemm;
 pub mod inspect;
 pub mod io;

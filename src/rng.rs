@@ -8,17 +8,11 @@
 pub use rand::rngs::ChaCha8Rng;
 use rand::SeedableRng;
 
-/// SplitMix64 finaliser: a bijective 64-bit mixer.
-pub fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+use crate::fingerprint::{fnv1a, mix, FNV_OFFSET};
 
 /// FNV-1a hash of a label (stable across platforms and Rust versions).
 fn label_hash(label: &str) -> u64 {
-    label.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01B3))
+    fnv1a(FNV_OFFSET, label.as_bytes())
 }
 
 /// The random stream for (`seed`, `label`, `index`).

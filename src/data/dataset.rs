@@ -10,6 +10,10 @@
 //!
 //! Both need `data_mean_std.mat` (the training split's normalisation) at the top level. The
 //! grid is the samples' own: every sample of a dataset must have the same.
+//!
+//! A dataset is identified by its [`fingerprint`]: that of the files [`Dataset::load`] reads
+//! (see [`crate::fingerprint`]), not of its path, so that runs on it are reused only while its
+//! contents stay the same.
 
 use super::features::Normalisation;
 use super::sample::{PathPolicy, Sample};
@@ -52,6 +56,8 @@ pub struct Dataset {
     pub norm: Normalisation,
     /// The manifest, for synthetic datasets.
     pub manifest: Option<Manifest>,
+    /// The content fingerprint of its files (see [`fingerprint`]).
+    pub fingerprint: String,
     grid: Grid,
     splits: [Vec<Item>; 3],
 }
@@ -62,6 +68,34 @@ fn split_index(s: Split) -> usize {
         Split::Val => 1,
         Split::Test => 2,
     }
+}
+
+/// The `.mat` samples of one split of a plain directory, sorted.
+fn plain_split_files(dir: &Path, s: Split) -> Result<Vec<PathBuf>> {
+    let sub = dir.join(s.name());
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&sub)
+        .map_err(|e| Error::io(&sub, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mat"))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// The content fingerprint of the dataset in `dir`: of the files [`Dataset::load`] reads — the
+/// normalisation, the manifest and the samples it lists, or every split's `.mat` samples —
+/// with their paths relative to `dir`. Other files (previews, comparisons) do not count.
+pub fn fingerprint(dir: &Path) -> Result<String> {
+    let mut files = vec![dir.join("data_mean_std.mat")];
+    if dir.join("manifest.json").is_file() {
+        files.push(dir.join("manifest.json"));
+        files.extend(Manifest::read(dir)?.samples.iter().map(|s| dir.join(&s.file)));
+    } else {
+        for s in Split::ALL {
+            files.extend(plain_split_files(dir, s)?);
+        }
+    }
+    crate::fingerprint::of_files(dir, &files).map_err(|(p, e)| Error::io(&p, e))
 }
 
 impl Dataset {
@@ -93,14 +127,7 @@ impl Dataset {
             }
             None => {
                 for s in Split::ALL {
-                    let sub = dir.join(s.name());
-                    let mut files: Vec<PathBuf> = std::fs::read_dir(&sub)
-                        .map_err(|e| Error::io(&sub, e))?
-                        .filter_map(|e| e.ok().map(|e| e.path()))
-                        .filter(|p| p.extension().is_some_and(|x| x == "mat"))
-                        .collect();
-                    files.sort();
-                    splits[split_index(s)] = files
+                    splits[split_index(s)] = plain_split_files(dir, s)?
                         .par_iter()
                         .map(|f| {
                             let sample = Sample::read(f, policy)?;
@@ -129,7 +156,7 @@ impl Dataset {
                 format!("a {}×{} grid, but the dataset's is {}×{}", g.rows, g.cols, grid.rows, grid.cols),
             ));
         }
-        Ok(Dataset { dir: dir.to_path_buf(), norm, manifest, grid, splits })
+        Ok(Dataset { dir: dir.to_path_buf(), norm, manifest, fingerprint: fingerprint(dir)?, grid, splits })
     }
 
     /// The grid every sample of the dataset has.
