@@ -1,6 +1,6 @@
 //! End-to-end training (issue 5) on a small generated benchmark: the validation NLL of the
-//! paper's method falls below the uniform policy's, and a seed gives the same parameters
-//! whatever the thread count.
+//! paper's method falls below the uniform policy's, a seed gives the same parameters whatever
+//! the thread count, a run resumes only itself (issue 14), and validation uses evaluation's β.
 
 use kinirl::config::RunConfig;
 use kinirl::data::dataset::Dataset;
@@ -23,11 +23,11 @@ fn dataset() -> &'static (PathBuf, Dataset) {
     })
 }
 
-fn config(steps: u64) -> RunConfig {
+fn config(steps: u64, validate_every: u64) -> RunConfig {
     let mut cfg = RunConfig::default();
     cfg.train.steps = steps;
     cfg.train.batch_size = 8;
-    cfg.train.validate_every = steps;
+    cfg.train.validate_every = validate_every;
     cfg.train.lr = 1e-3;
     cfg
 }
@@ -36,7 +36,7 @@ fn config(steps: u64) -> RunConfig {
 fn validation_nll_falls_below_the_uniform_policy() {
     let (dir, data) = dataset();
     let out = dir.join("run-e2e");
-    let mut trainer = Trainer::new(data, MethodKind::Ours, config(60), 0, &out, serde_json::json!({})).unwrap();
+    let mut trainer = Trainer::new(data, MethodKind::Ours, config(60, 60), 0, &out, serde_json::json!({})).unwrap();
     let before = trainer.evaluate_nll(Split::Val).unwrap();
     let summary = trainer.run("test").unwrap();
     let val = data.split(Split::Val);
@@ -58,7 +58,7 @@ fn same_seed_same_parameters_whatever_the_thread_count_and_after_resume() {
         let out = dir.join(name);
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| {
-            let mut t = Trainer::new(data, MethodKind::Ours, config(steps), 7, &out, serde_json::json!({})).unwrap();
+            let mut t = Trainer::new(data, MethodKind::Ours, config(steps, 2), 7, &out, serde_json::json!({})).unwrap();
             t.resume().unwrap();
             t.run("test").unwrap();
             t.net.params.clone()
@@ -71,4 +71,51 @@ fn same_seed_same_parameters_whatever_the_thread_count_and_after_resume() {
     let _ = train(2, "run-resume", 2);
     let resumed = train(2, "run-resume", 4);
     assert_eq!(resumed, one, "a resumed run diverged from an uninterrupted one");
+}
+
+/// `kinirl train --out DIR` over a run with another seed, method, configuration or dataset, or
+/// with fewer steps than it has done, is refused, naming what differs; the same run resumes.
+#[test]
+fn resuming_refuses_another_run_and_names_what_differs() {
+    let (dir, data) = dataset();
+    let out = dir.join("run-identity");
+    let new = |data, method, cfg: RunConfig, seed| Trainer::new(data, method, cfg, seed, &out, serde_json::json!({}));
+    new(data, MethodKind::Ours, config(2, 2), 0).unwrap().run("test").unwrap();
+    let refused = |data, method, cfg, seed| {
+        let mut t: Trainer = new(data, method, cfg, seed).unwrap();
+        t.resume().unwrap_err().to_string()
+    };
+    let e = refused(data, MethodKind::Ours, config(2, 2), 1);
+    assert!(e.contains("seed (0 there, 1 here)") && e.contains("run-identity"), "{e}");
+    assert!(refused(data, MethodKind::Bc, config(2, 2), 0).contains("method (\"ours\" there, \"bc\" here)"));
+    let mut lr = config(2, 2);
+    lr.train.lr = 5e-4;
+    assert!(refused(data, MethodKind::Ours, lr, 0).contains("train.lr (0.001 there, 0.0005 here)"));
+    assert!(refused(data, MethodKind::Ours, config(1, 2), 0).contains("train.steps (2 done there, 1 here)"));
+    let mut other = data.clone();
+    other.fingerprint = "0123456789abcdef".into();
+    assert!(refused(&other, MethodKind::Ours, config(2, 2), 0).contains("dataset"));
+    // The same run, to more steps, resumes.
+    let mut t = new(data, MethodKind::Ours, config(3, 2), 0).unwrap();
+    assert!(t.resume().unwrap());
+    assert_eq!(t.step(), 2);
+}
+
+/// Model selection uses the β that evaluation uses (the schedule's final β): the validation
+/// NLL of an annealed run at step 0 is that of a run at the final β throughout.
+#[test]
+fn validation_uses_the_beta_of_evaluation() {
+    let (dir, data) = dataset();
+    let mut annealed = config(1, 1);
+    annealed.mdp.softmax = kinirl::mdp::SoftmaxSchedule {
+        start: 1.0,
+        end: 20.0,
+        steps: 100,
+        anneal: kinirl::mdp::policy::Anneal::Geometric,
+    };
+    let nll = |cfg: RunConfig, name: &str| {
+        let t = Trainer::new(data, MethodKind::Ours, cfg, 3, &dir.join(name), serde_json::json!({})).unwrap();
+        t.evaluate_nll(Split::Val).unwrap()
+    };
+    assert_eq!(nll(annealed, "run-annealed"), nll(config(1, 1), "run-constant"));
 }

@@ -10,10 +10,15 @@
 //!    for BC the cross-entropy of the demonstrated actions;
 //! 3. an optimizer step (Adam, lr 5e-4, weight decay 1e-4 by default, as the authors).
 //!
-//! Every `validate_every` steps the validation split's mean NLL is computed; the best model by
-//! **validation** NLL is kept as `best.safetensors` (the test split is never looked at here).
-//! `last.safetensors` and its optimizer state are written at the same times, atomically, and
-//! [`Trainer::resume`] continues from them. Every step appends a line to `train_log.jsonl`:
+//! Every `validate_every` steps the validation split's mean NLL is computed, with the β that
+//! evaluation uses (the schedule's final β, so that an annealed run is selected at the β it is
+//! tested at); the best model by **validation** NLL is kept as `best.safetensors` (the test
+//! split is never looked at here). `last.safetensors` and its optimizer state are written at
+//! the same times, atomically, and [`Trainer::resume`] continues from them — only when they
+//! belong to the same run: every checkpoint records the run's [`identity`](Trainer::identity)
+//! (method, seed, the dataset's content fingerprint, the code version and every setting
+//! training reads), and a run that differs in any of them is refused, naming what differs. Only
+//! `train.steps` may grow: a finished run can be continued for more steps. Every step appends a line to `train_log.jsonl`:
 //! NLL, SVF gap, gradient norm per parameter tensor, value-iteration sweeps and residuals, β,
 //! time.
 //!
@@ -96,12 +101,40 @@ fn last_checkpoint(dir: &Path) -> PathBuf {
     dir.join("last.safetensors")
 }
 
+/// Whether the output directory holds a run to resume (see [`Trainer::resumable`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Resumable {
+    /// No checkpoint there: the run starts afresh.
+    Fresh,
+    /// The checkpoint there belongs to this run.
+    Same,
+    /// The checkpoint there belongs to another run: what differs, e.g. `seed (0 there, 1 here)`.
+    Differs(Vec<String>),
+}
+
+/// Appends the differences between JSON values `there` and `here` to `out`, by dotted path.
+fn json_diff(path: &str, there: &serde_json::Value, here: &serde_json::Value, out: &mut Vec<String>) {
+    use serde_json::Value;
+    match (there, here) {
+        (Value::Object(a), Value::Object(b)) => {
+            let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+            for k in keys {
+                let sub = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                json_diff(&sub, a.get(k).unwrap_or(&Value::Null), b.get(k).unwrap_or(&Value::Null), out);
+            }
+        }
+        _ if there != here => out.push(format!("{path} ({there} there, {here} here)")),
+        _ => {}
+    }
+}
+
 /// A training run: the network, its optimizer, its batches and where its outputs go.
 pub struct Trainer<'a> {
     /// The network being trained.
     pub net: Network,
     /// Its optimizer.
     pub opt: Optimizer,
+    method: MethodKind,
     objective: Objective,
     cfg: RunConfig,
     data: &'a Dataset,
@@ -134,6 +167,7 @@ impl<'a> Trainer<'a> {
         Ok(Trainer {
             net,
             opt,
+            method,
             objective,
             batches: Batches::new(data, &cfg, seed),
             cfg,
@@ -147,22 +181,60 @@ impl<'a> Trainer<'a> {
         })
     }
 
-    /// Continues from `out/last.safetensors` and its optimizer state when they exist (after
-    /// dropping log lines from after that checkpoint, which will be written again). Returns
-    /// whether there was a run to resume.
-    pub fn resume(&mut self) -> Result<bool> {
+    /// What makes this run this run, as recorded in its checkpoints: the method, the seed, the
+    /// dataset's content fingerprint, the code version, and every setting training reads (all
+    /// sections but `evaluate`, without `train.steps`, which may grow).
+    pub fn identity(&self) -> serde_json::Value {
+        let mut id = serde_json::to_value(&self.cfg).expect("serialisable");
+        let sections = id.as_object_mut().expect("an object");
+        sections.remove("evaluate");
+        sections["train"].as_object_mut().expect("an object").remove("steps");
+        sections.insert("method".into(), serde_json::to_value(self.method).expect("serialisable"));
+        sections.insert("seed".into(), self.seed.into());
+        sections.insert("dataset".into(), self.data.fingerprint.clone().into());
+        sections.insert("code_version".into(), crate::io::code_version().into());
+        id
+    }
+
+    /// Whether `out/last.safetensors` exists and belongs to this run: the same
+    /// [`identity`](Trainer::identity), and no more steps done than `train.steps`.
+    pub fn resumable(&self) -> Result<Resumable> {
         let last = last_checkpoint(&self.out);
         if !last.is_file() {
-            return Ok(false);
+            return Ok(Resumable::Fresh);
         }
+        let (_, meta) = checkpoint::load_model(&last)?;
+        let mut differs = Vec::new();
+        match meta.config.get("identity") {
+            Some(there) => json_diff("", there, &self.identity(), &mut differs),
+            None => differs.push("identity (not recorded: written by older code)".into()),
+        }
+        if meta.step > self.cfg.train.steps {
+            differs.push(format!("train.steps ({} done there, {} here)", meta.step, self.cfg.train.steps));
+        }
+        Ok(if differs.is_empty() { Resumable::Same } else { Resumable::Differs(differs) })
+    }
+
+    /// Continues from `out/last.safetensors` and its optimizer state when they exist and belong
+    /// to this run (after dropping log lines from after that checkpoint, which will be written
+    /// again); a checkpoint of another run is an error naming what differs. Returns whether
+    /// there was a run to resume.
+    pub fn resume(&mut self) -> Result<bool> {
+        match self.resumable()? {
+            Resumable::Fresh => return Ok(false),
+            Resumable::Differs(d) => {
+                return Err(Error::invalid(
+                    format!("resuming {}", self.out.display()),
+                    format!(
+                        "it holds another run, which differs in {}; remove it or choose another output directory",
+                        d.join(", ")
+                    ),
+                ))
+            }
+            Resumable::Same => {}
+        }
+        let last = last_checkpoint(&self.out);
         let (net, meta) = checkpoint::load_model(&last)?;
-        if net.config != self.net.config {
-            return Err(Error::format(
-                &last,
-                "network",
-                "the checkpoint's architecture differs from the requested one",
-            ));
-        }
         self.net = net;
         checkpoint::load_optimizer(&last, &mut self.opt, &self.net.names, meta.step)?;
         self.step = meta.step;
@@ -196,13 +268,13 @@ impl<'a> Trainer<'a> {
     }
 
     /// Mean NLL of a split (no augmentation), in batches, under the current policy (the
-    /// training value iteration and β).
+    /// training value iteration, and the β evaluation uses).
     pub fn evaluate_nll(&self, split: Split) -> Result<f64> {
         let items: Vec<&Item> = self.data.split(split).iter().collect();
         if items.is_empty() {
             return Err(Error::invalid("validation", format!("the {} split is empty", split.name())));
         }
-        let beta = self.cfg.mdp.softmax.beta_at(self.step);
+        let beta = self.cfg.mdp.eval_beta();
         let vi = self.cfg.mdp.train_vi();
         let mut total = 0.0;
         for chunk in items.chunks(self.cfg.train.batch_size) {
@@ -281,6 +353,7 @@ impl<'a> Trainer<'a> {
         let mut config = self.run_config.clone();
         config["run"] = serde_json::to_value(&self.cfg).expect("serialisable");
         config["best"] = serde_json::json!({ "val_nll": self.best.0, "step": self.best.1 });
+        config["identity"] = self.identity();
         CheckpointMeta {
             network: self.net.config.clone(),
             step: self.step,
