@@ -250,8 +250,12 @@ pub fn from_json_value<T: serde::de::DeserializeOwned>(value: serde_json::Value,
 
 /// Reads a JSON file strictly into `T` (see [`from_json_value`]).
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let bytes = crate::io::read(path)?;
-    let value: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| Error::Config {
+    parse_json(path, &crate::io::read(path)?)
+}
+
+/// Parses JSON bytes strictly into `T` (see [`from_json_value`]); `path` names them in errors.
+pub fn parse_json<T: serde::de::DeserializeOwned>(path: &Path, bytes: &[u8]) -> Result<T> {
+    let value: serde_json::Value = serde_json::from_slice(bytes).map_err(|e| Error::Config {
         path: path.to_path_buf(),
         json_path: "(syntax)".into(),
         detail: e.to_string(),

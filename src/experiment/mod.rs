@@ -12,7 +12,9 @@
 //!
 //! Keys address the sections of [`crate::config::RunConfig`] (`features`, `mdp`, `network`,
 //! `train`, `augment`, `evaluate`) or `seed`. Each run's identity is a hash of what it depends
-//! on (the method, the dataset, the seed, and the configuration sections the method uses), so
+//! on (the method, the dataset — a generated one by its settings and seed, an existing one by
+//! the content fingerprint of its files, never by its path — the seed, and the configuration
+//! sections the method uses), so
 //! runs that do not depend on a swept key are shared across sweep points, and a run whose
 //! result exists for the same hash is skipped: an interrupted sweep resumes where it stopped.
 //!
@@ -76,6 +78,10 @@ pub struct Experiment {
     pub dataset: DatasetSpec,
     /// The methods, in table order.
     pub methods: Vec<MethodSpec>,
+    /// The method (its `name`) every other is compared with in the tables, paired on the same
+    /// test samples (default: the last).
+    #[serde(default)]
+    pub reference: Option<String>,
     /// Seeds (default `[0]`); a `seed` sweep key overrides them.
     #[serde(default = "default_seeds")]
     pub seeds: Vec<u64>,
@@ -109,6 +115,10 @@ fn default_seeds() -> Vec<u64> {
 /// The sections of the run configuration, as sweep keys may address them.
 const SECTIONS: [&str; 6] = ["features", "mdp", "network", "train", "augment", "evaluate"];
 
+/// The most runs (sweep points × seeds × methods) an experiment may plan: a guard against a
+/// Cartesian product that would not fit in memory.
+const MAX_RUNS: usize = 10_000;
+
 /// One fully resolved run.
 #[derive(Clone, Debug, Serialize)]
 pub struct RunPlan {
@@ -126,12 +136,9 @@ pub struct RunPlan {
     pub hash: String,
 }
 
-/// A stable hash of a canonical JSON string (serde_json orders object keys): FNV-1a, finished
-/// with the SplitMix64 mixer so that nearby strings get unrelated hashes.
+/// A stable hash of a canonical JSON string (serde_json orders object keys).
 fn hash_of(v: &Value) -> String {
-    let s = v.to_string();
-    let h = s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01B3));
-    format!("{:016x}", crate::rng::mix(h))
+    crate::fingerprint::of_bytes(v.to_string().as_bytes())
 }
 
 fn set_dotted(root: &mut Value, key: &str, value: Value) {
@@ -153,7 +160,13 @@ fn set_dotted(root: &mut Value, key: &str, value: Value) {
 impl Experiment {
     /// Reads an experiment file strictly.
     pub fn read(path: &Path) -> Result<(Experiment, String)> {
-        let exp: Experiment = crate::config::read_json(path)?;
+        Experiment::parse(path, &crate::io::read(path)?)
+    }
+
+    /// Parses the bytes of an experiment file strictly (`path` names it in errors and gives
+    /// the default name).
+    pub fn parse(path: &Path, bytes: &[u8]) -> Result<(Experiment, String)> {
+        let exp: Experiment = crate::config::parse_json(path, bytes)?;
         let name = exp
             .name
             .clone()
@@ -173,6 +186,30 @@ impl Experiment {
             .clone()
             .or_else(|| self.dataset.dir.clone())
             .unwrap_or_else(|| PathBuf::from("data").join(name))
+    }
+
+    /// The method every other is compared with: the one `reference` names, or the last.
+    pub fn reference(&self) -> Option<&MethodSpec> {
+        match &self.reference {
+            Some(name) => self.methods.iter().find(|m| &m.name == name),
+            None => self.methods.last(),
+        }
+    }
+
+    /// What a run's hash knows of its data: a generated dataset's settings and seed (the
+    /// generator is deterministic, and a dataset of other code is refused, see
+    /// [`runner::ensure_dataset`]), or the content fingerprint of an existing dataset's files
+    /// ([`crate::data::dataset::fingerprint`]).
+    fn dataset_id(&self, path: &Path) -> Result<Value> {
+        match (&self.dataset.path, &self.dataset.generate) {
+            (Some(dir), None) => Ok(serde_json::json!({ "fingerprint": crate::data::dataset::fingerprint(dir)? })),
+            (None, Some(gen)) => Ok(serde_json::json!({ "generate": gen, "seed": self.dataset.seed })),
+            _ => Err(Error::Config {
+                path: path.to_path_buf(),
+                json_path: "dataset".into(),
+                detail: "give exactly one of `path` and `generate`".into(),
+            }),
+        }
     }
 
     /// The run configuration sections as JSON.
@@ -199,10 +236,15 @@ impl Experiment {
         if self.methods.is_empty() {
             return Err(bad("methods", "at least one method is needed".into()));
         }
-        match (&self.dataset.path, &self.dataset.generate) {
-            (Some(_), None) | (None, Some(_)) => {}
-            _ => return Err(bad("dataset", "give exactly one of `path` and `generate`".into())),
+        if let Some(i) =
+            (1..self.methods.len()).find(|&i| self.methods[..i].iter().any(|m| m.name == self.methods[i].name))
+        {
+            return Err(bad(&format!("methods[{i}].name"), format!("`{}` names two methods", self.methods[i].name)));
         }
+        if let Some(name) = self.reference.as_ref().filter(|_| self.reference().is_none()) {
+            return Err(bad("reference", format!("`{name}` is not the name of one of the methods")));
+        }
+        let dataset_id = self.dataset_id(path)?;
         for (key, values) in &self.sweep {
             let head = key.split('.').next().unwrap_or_default();
             if key != "seed" && !SECTIONS.contains(&head) {
@@ -214,6 +256,13 @@ impl Experiment {
             if values.is_empty() {
                 return Err(bad(&format!("sweep.{key}"), "an empty list of values".into()));
             }
+        }
+        let candidates = [self.seeds.len().max(1), self.methods.len()]
+            .into_iter()
+            .chain(self.sweep.values().map(Vec::len))
+            .try_fold(1usize, |n, k| n.checked_mul(k));
+        if candidates.is_none_or(|n| n > MAX_RUNS) {
+            return Err(bad("sweep", format!("more than {MAX_RUNS} runs (sweep points × seeds × methods)")));
         }
         // The Cartesian product, keys in sorted order.
         let mut points: Vec<BTreeMap<String, Value>> = vec![BTreeMap::new()];
@@ -229,7 +278,6 @@ impl Experiment {
                 })
                 .collect();
         }
-        let dataset_id = serde_json::to_value(&self.dataset).expect("serialisable");
         // Runs in sweep order (the Cartesian product of the values as written, then seeds, then
         // methods), each once: a run that several points share appears at its first point.
         let mut runs: Vec<RunPlan> = Vec::new();
@@ -377,6 +425,58 @@ mod tests {
         assert!(checked >= 40, "only {checked} documented defaults were compared");
     }
 
+    /// Every experiment file in `experiments/` parses and plans; the paper tables use the
+    /// authors' `more_kinematic` (0.3), and an ablation sweeps it.
+    #[test]
+    fn the_experiment_files_plan_with_the_authors_settings() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
+        let mut planned = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let (e, name) = Experiment::read(&path).unwrap();
+            let plan = e.plan(&path).unwrap();
+            if name.starts_with("paper_table") {
+                assert!(plan.iter().all(|r| r.config.augment.more_kinematic == 0.3), "{name}");
+            }
+            if name == "ablation_more_kinematic" {
+                let ps: Vec<f64> = plan.iter().map(|r| r.config.augment.more_kinematic).collect();
+                assert!(ps.contains(&0.0) && ps.contains(&0.3), "{ps:?}");
+            }
+            planned += 1;
+        }
+        assert!(planned >= 9, "only {planned} experiment files");
+    }
+
+    /// An existing dataset enters the run hash by the contents of its files, not its path: a
+    /// copy elsewhere gives the same runs, one changed byte other runs.
+    #[test]
+    fn dataset_paths_are_hashed_by_their_contents() {
+        let root = std::env::temp_dir().join(format!("kinirl-dataset-hash-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let make = |name: &str, sample: &[u8]| {
+            let dir = root.join(name);
+            for split in ["train", "val", "test"] {
+                std::fs::create_dir_all(dir.join(split)).unwrap();
+                std::fs::write(dir.join(split).join("a.mat"), sample).unwrap();
+            }
+            std::fs::write(dir.join("data_mean_std.mat"), b"norm").unwrap();
+            std::fs::write(dir.join("notes.txt"), name).unwrap();
+            dir
+        };
+        let ids = |dir: PathBuf| -> Vec<String> {
+            let e = exp(serde_json::json!({"dataset": {"path": dir}, "methods": [{"name": "R", "kind": "random"}]}));
+            e.plan(Path::new("e.json")).unwrap().into_iter().map(|r| r.id).collect()
+        };
+        let a = ids(make("a", b"sample"));
+        assert_eq!(ids(make("copy", b"sample")), a, "a copy elsewhere is the same data");
+        assert_ne!(ids(make("changed", b"samplf")), a, "changed contents are other data");
+        let missing = exp(
+            serde_json::json!({"dataset": {"path": root.join("none")}, "methods": [{"name": "R", "kind": "random"}]}),
+        );
+        assert!(missing.plan(Path::new("e.json")).is_err());
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
     #[test]
     fn bad_keys_name_the_file_and_path() {
         let e = exp(
@@ -398,5 +498,12 @@ mod tests {
             serde_json::json!({"dataset": {"generate": {}}, "methods": [{"name": "R", "kind": "random"}], "train": {"steps": "many"}}),
         );
         assert!(e.plan(Path::new("e.json")).unwrap_err().to_string().contains("train.steps"));
+        let e = exp(
+            serde_json::json!({"dataset": {"generate": {}}, "methods": [{"name": "R", "kind": "random"}], "reference": "Q"}),
+        );
+        assert!(e.plan(Path::new("e.json")).unwrap_err().to_string().contains("reference"));
+        let e = exp(serde_json::json!({"dataset": {"generate": {}}, "methods": [
+            {"name": "R", "kind": "random"}, {"name": "R", "kind": "ekf"}]}));
+        assert!(e.plan(Path::new("e.json")).unwrap_err().to_string().contains("methods[1].name"));
     }
 }

@@ -1,13 +1,24 @@
 //! Aggregating run results into tables: for every sweep point and method, the mean over seeds
 //! of each run's mean test NLL and Hausdorff distance (and ADE/FDE), with a 95% interval over
 //! seeds (Student t). With a single seed the interval shown is the one over test samples.
-//! Every other sweep point is also compared with the first, paired on the same test samples:
-//! per sample, this point's score minus the first point's, averaged over the seeds both ran,
-//! then the mean and its 95% interval over samples — much tighter than comparing the seed means,
-//! because the samples' difficulty cancels. Written as markdown, CSV and JSON.
+//! Rows are the experiment's own methods (its labels, in its order), each joined with the runs
+//! of its plan by run id, so that a run copied from another experiment or shared by two
+//! methods of one kind appears under every label that uses it.
+//!
+//! Two paired comparisons ([`comparisons`]), each per test sample — one run's score minus the
+//! other's, averaged over the seeds both ran — then the mean and its 95% interval over
+//! samples, much tighter than comparing the seed means because the samples' difficulty
+//! cancels: every method against the **reference method** at the same sweep point (the
+//! experiment's `reference`, by default its last method), and every sweep point after the first
+//! against the first, per method.
+//!
+//! A row whose runs, or the runs it is compared with, were computed by another code version is
+//! marked **stale** in every format. Written as markdown, CSV and JSON.
 
 use super::runner::RunResult;
 use super::{Experiment, RunPlan};
+use crate::evaluate::SAMPLED_POLICY;
+use crate::method::MethodKind;
 use crate::metrics::nan_as_null;
 use crate::metrics::{mean_ci, MeanCi};
 use serde::{Deserialize, Serialize};
@@ -35,13 +46,34 @@ pub struct Row {
     pub interval_over_seeds: bool,
     /// Samples with an infinite NLL, summed over seeds.
     pub infinite_nll: usize,
+    /// For a method whose reported paths are not sampled from its policy (the EKF's mean
+    /// path): the paths sampled from its policy, likewise.
+    pub sampled_policy: Option<PathRow>,
     /// The paired comparison with the first sweep point (none for the first point itself).
     pub vs_first: Option<Paired>,
+    /// The paired comparison with the reference method at this sweep point (none for the
+    /// reference itself).
+    pub vs_reference: Option<Paired>,
+    /// Whether a run of this row, or of a row it is compared with, was computed by another
+    /// code version than the table's.
+    pub stale: bool,
 }
 
-/// This point minus the first sweep point, per test sample (averaged over the seeds both ran),
-/// as mean ± 95% interval over samples. Samples with an infinite NLL (or no Hausdorff
-/// distance) in either run are left out of that difference.
+/// Path metrics of a row, aggregated like the row's.
+#[derive(Clone, Debug, Serialize)]
+pub struct PathRow {
+    /// Hausdorff distance.
+    pub hausdorff: MeanCi,
+    /// ADE.
+    pub ade: MeanCi,
+    /// FDE.
+    pub fde: MeanCi,
+}
+
+/// One row's runs minus another's (the first sweep point's, or the reference method's), per
+/// test sample (averaged over the seeds both ran), as mean ± 95% interval over samples. Samples
+/// with an infinite NLL (or no Hausdorff distance) in either run are left out of that
+/// difference.
 #[derive(Clone, Debug, Serialize)]
 pub struct Paired {
     /// NLL difference.
@@ -112,8 +144,43 @@ fn matches(run_point: &BTreeMap<String, Value>, point: &BTreeMap<String, Value>)
     run_point.iter().all(|(k, v)| k == "seed" || point.get(k) == Some(v))
 }
 
-/// Builds the rows in plan order: sweep points as planned, methods in the experiment's order.
-pub fn rows(exp: &Experiment, plan: &[RunPlan], results: &[RunResult], samples: &Samples) -> Vec<Row> {
+/// The finished runs of a method kind at a sweep point (one per seed), from the plan by id.
+fn runs_at<'a>(
+    plan: &[RunPlan],
+    results: &'a BTreeMap<String, RunResult>,
+    kind: MethodKind,
+    point: &BTreeMap<String, Value>,
+) -> Vec<&'a RunResult> {
+    plan.iter()
+        .filter(|r| r.method.kind == kind && matches(&r.point, point))
+        .filter_map(|r| results.get(&r.id))
+        .collect()
+}
+
+/// A row's paired comparisons and the runs they read: with the first sweep point (for the
+/// other points) and with the reference method's runs at the same point (for the other
+/// methods).
+fn comparisons<'a>(
+    runs: &[&RunResult],
+    first: Option<Vec<&'a RunResult>>,
+    reference: Option<Vec<&'a RunResult>>,
+    samples: &Samples,
+) -> (Option<Paired>, Option<Paired>, Vec<&'a RunResult>) {
+    let vs_first = first.as_ref().and_then(|f| paired(runs, f, samples));
+    let vs_reference = reference.as_ref().and_then(|r| paired(runs, r, samples));
+    (vs_first, vs_reference, first.into_iter().chain(reference).flatten().collect())
+}
+
+/// Builds the rows in plan order: sweep points as planned, the experiment's methods in its
+/// order. `results` are the finished runs by id; a run whose `code_version` is not
+/// `code_version` makes its rows stale.
+pub fn rows(
+    exp: &Experiment,
+    plan: &[RunPlan],
+    results: &BTreeMap<String, RunResult>,
+    samples: &Samples,
+    code_version: &str,
+) -> Vec<Row> {
     let mut points: Vec<BTreeMap<String, Value>> = Vec::new();
     let full: Vec<&RunPlan> = plan.iter().filter(|r| r.method.kind.trains()).collect();
     for r in if full.is_empty() { plan.iter().collect() } else { full } {
@@ -122,17 +189,17 @@ pub fn rows(exp: &Experiment, plan: &[RunPlan], results: &[RunResult], samples: 
             points.push(p);
         }
     }
+    let reference = exp.reference();
     let mut out = Vec::new();
     for point in &points {
         for m in &exp.methods {
-            let at = |p: &BTreeMap<String, Value>| -> Vec<&RunResult> {
-                results.iter().filter(|r| r.method == m.name && r.kind == m.kind && matches(&r.point, p)).collect()
-            };
-            let runs = at(point);
+            let runs = runs_at(plan, results, m.kind, point);
             if runs.is_empty() {
                 continue;
             }
-            let vs_first = (point != &points[0]).then(|| paired(&runs, &at(&points[0]), samples)).flatten();
+            let first = (point != &points[0]).then(|| runs_at(plan, results, m.kind, &points[0]));
+            let against = reference.filter(|r| r.name != m.name).map(|r| runs_at(plan, results, r.kind, point));
+            let (vs_first, vs_reference, partners) = comparisons(&runs, first, against, samples);
             let over_seeds = runs.len() > 1;
             let agg = |f: &dyn Fn(&RunResult) -> MeanCi| {
                 if over_seeds {
@@ -141,6 +208,10 @@ pub fn rows(exp: &Experiment, plan: &[RunPlan], results: &[RunResult], samples: 
                     f(runs[0])
                 }
             };
+            let sampled_policy = runs.iter().all(|r| r.report.overall.sampled_policy.is_some()).then(|| {
+                let sp = |r: &RunResult| r.report.overall.sampled_policy.clone().expect("checked above");
+                PathRow { hausdorff: agg(&|r| sp(r).hausdorff), ade: agg(&|r| sp(r).ade), fde: agg(&|r| sp(r).fde) }
+            });
             out.push(Row {
                 point: point.clone(),
                 method: m.name.clone(),
@@ -151,7 +222,10 @@ pub fn rows(exp: &Experiment, plan: &[RunPlan], results: &[RunResult], samples: 
                 fde: agg(&|r| r.report.overall.fde),
                 interval_over_seeds: over_seeds,
                 infinite_nll: runs.iter().map(|r| r.report.overall.infinite_nll).sum(),
+                sampled_policy,
                 vs_first,
+                vs_reference,
+                stale: runs.iter().chain(&partners).any(|r| r.code_version != code_version),
             });
         }
     }
@@ -165,13 +239,31 @@ fn point_label(p: &BTreeMap<String, Value>) -> String {
     p.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(", ")
 }
 
-/// The table as markdown, laid out like the paper's Table 1 (one block per sweep point).
-pub fn markdown(title: &str, description: &str, rows: &[Row]) -> String {
+/// One `mean ± ci` cell pair of a paired comparison, or dashes.
+fn delta_cells(d: Option<&Paired>) -> String {
+    match d {
+        Some(d) => format!(" {} | {} |", d.nll.display(3), d.hausdorff.display(2)),
+        None => " — | — |".into(),
+    }
+}
+
+/// The table as markdown, laid out like the paper's Table 1 (one block per sweep point), with
+/// the paired comparisons against the reference method (named `reference`) and the first
+/// sweep point when there are any.
+pub fn markdown(title: &str, description: &str, rows: &[Row], reference: Option<&str>) -> String {
     let mut s = format!("# {title}\n\n");
     if !description.is_empty() {
         s.push_str(&format!("{description}\n\n"));
     }
     s.push_str("Test split. Mean ± 95% interval: over seeds when several seeds ran, otherwise over test samples.\n\n");
+    let vs_reference = rows.iter().any(|r| r.vs_reference.is_some());
+    let reference = reference.unwrap_or_default();
+    if vs_reference {
+        s.push_str(&format!(
+            "Δ vs {reference}: this method minus {reference} at the same sweep point, paired on the same test samples \
+             (per sample, averaged over the seeds both ran); mean ± 95% interval over samples.\n\n"
+        ));
+    }
     let first = rows.first().map(|r| &r.point);
     let compared = rows.iter().any(|r| &r.point != first.expect("rows exist"));
     if compared {
@@ -180,6 +272,12 @@ pub fn markdown(title: &str, description: &str, rows: &[Row]) -> String {
             point_label(first.expect("rows exist"))
         ));
     }
+    if rows.iter().any(|r| r.stale) {
+        s.push_str(
+            "**Stale:** rows marked (stale) include results of another code version, or are compared with such \
+             results (see `table.json`); `kinirl run` without `--keep-stale` recomputes them.\n\n",
+        );
+    }
     let mut last: Option<&BTreeMap<String, Value>> = None;
     for r in rows {
         if last != Some(&r.point) {
@@ -187,11 +285,16 @@ pub fn markdown(title: &str, description: &str, rows: &[Row]) -> String {
                 s.push_str(&format!("\n### {}\n\n", point_label(&r.point)));
             }
             s.push_str("| Method | NLL | Hausdorff distance | ADE | FDE | seeds |");
-            s.push_str(if compared {
-                " ΔNLL | ΔHausdorff |\n|---|---|---|---|---|---|---|---|\n"
-            } else {
-                "\n|---|---|---|---|---|---|\n"
-            });
+            let mut columns = 6;
+            if vs_reference {
+                s.push_str(&format!(" ΔNLL vs {reference} | ΔHausdorff vs {reference} |"));
+                columns += 2;
+            }
+            if compared {
+                s.push_str(" ΔNLL | ΔHausdorff |");
+                columns += 2;
+            }
+            s.push_str(&format!("\n|{}\n", "---|".repeat(columns)));
             last = Some(&r.point);
         }
         let nll = if r.infinite_nll > 0 {
@@ -199,34 +302,48 @@ pub fn markdown(title: &str, description: &str, rows: &[Row]) -> String {
         } else {
             r.nll.display(3)
         };
+        let label = if r.stale { format!("{} (stale)", r.method) } else { r.method.clone() };
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} |",
-            r.method,
+            "| {label} | {} | {} | {} | {} | {} |",
             nll,
             r.hausdorff.display(2),
             r.ade.display(2),
             r.fde.display(2),
             r.seeds.len()
         ));
+        if vs_reference {
+            s.push_str(&delta_cells(r.vs_reference.as_ref()));
+        }
         if compared {
-            match &r.vs_first {
-                Some(d) => s.push_str(&format!(" {} | {} |", d.nll.display(3), d.hausdorff.display(2))),
-                None => s.push_str(" — | — |"),
-            }
+            s.push_str(&delta_cells(r.vs_first.as_ref()));
         }
         s.push('\n');
+        if let Some(p) = &r.sampled_policy {
+            s.push_str(&format!(
+                "| {label}: {SAMPLED_POLICY} | | {} | {} | {} | {} |{}\n",
+                p.hausdorff.display(2),
+                p.ade.display(2),
+                p.fde.display(2),
+                r.seeds.len(),
+                " |".repeat(2 * (usize::from(vs_reference) + usize::from(compared)))
+            ));
+        }
     }
     s
 }
 
 /// The table as CSV (one line per row; the sweep point as `key=value` pairs).
 pub fn csv(rows: &[Row]) -> String {
-    let mut s = String::from("point,method,seeds,nll_mean,nll_ci95,hausdorff_mean,hausdorff_ci95,ade_mean,ade_ci95,fde_mean,fde_ci95,interval_over_seeds,infinite_nll,dnll_mean,dnll_ci95,dhausdorff_mean,dhausdorff_ci95\n");
+    let mut s = String::from("point,method,seeds,nll_mean,nll_ci95,hausdorff_mean,hausdorff_ci95,ade_mean,ade_ci95,fde_mean,fde_ci95,interval_over_seeds,infinite_nll,dnll_mean,dnll_ci95,dhausdorff_mean,dhausdorff_ci95,dnll_ref_mean,dnll_ref_ci95,dhausdorff_ref_mean,dhausdorff_ref_ci95,sampled_hausdorff_mean,sampled_hausdorff_ci95,sampled_ade_mean,sampled_ade_ci95,sampled_fde_mean,sampled_fde_ci95,stale\n");
     for r in rows {
         let q = |m: &MeanCi| format!("{},{}", m.mean, m.ci95);
-        let d = r.vs_first.as_ref().map_or(",,,".into(), |d| format!("{},{}", q(&d.nll), q(&d.hausdorff)));
+        let d = |p: &Option<Paired>| p.as_ref().map_or(",,,".into(), |d| format!("{},{}", q(&d.nll), q(&d.hausdorff)));
+        let sp = r
+            .sampled_policy
+            .as_ref()
+            .map_or(",,,,,".into(), |p| format!("{},{},{}", q(&p.hausdorff), q(&p.ade), q(&p.fde)));
         s.push_str(&format!(
-            "\"{}\",\"{}\",{},{},{},{},{},{},{},{}\n",
+            "\"{}\",\"{}\",{},{},{},{},{},{},{},{},{},{},{}\n",
             point_label(&r.point).replace('"', "'"),
             r.method,
             r.seeds.len(),
@@ -236,7 +353,10 @@ pub fn csv(rows: &[Row]) -> String {
             q(&r.fde),
             r.interval_over_seeds,
             r.infinite_nll,
-            d
+            d(&r.vs_first),
+            d(&r.vs_reference),
+            sp,
+            r.stale
         ));
     }
     s
