@@ -93,6 +93,19 @@ pub fn reference_dir(who: &str) -> Option<std::path::PathBuf> {
     found
 }
 
+/// [`reference_dir`] for a test: outside CI a missing folder is `None` (said loudly, and the
+/// test checks nothing); under CI (`CI=true`) it fails the test, since CI must check fidelity.
+pub fn reference_dir_for_test(test: &str) -> Option<std::path::PathBuf> {
+    let found = reference_dir(test);
+    assert!(
+        found.is_some() || std::env::var("CI").as_deref() != Ok("true"),
+        "`{test}`: the authors' reference data is missing at {}, and CI=true: CI must provide it \
+         (KINIRL_REFERENCE_DIR, .ci/run)",
+        reference_location().display()
+    );
+    found
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -9,6 +9,21 @@ use kinirl::data::features::{input_channels, FeatureConfig, Normalisation};
 use kinirl::data::sample::{PathPolicy, Sample};
 use kinirl::mdp::Grid;
 
+// Tolerances: about 10× the errors achieved (measured on this code; the golden file is float64
+// numpy, kinirl computes the network in float32 and the MDP in float64), so that a regression
+// of an order of magnitude fails. Achieved: κ 4.1e-8; input channels 2.6e-7 (channel 5, the
+// κ map, 6.9e-8); reward 3.6e-7; value 8.8e-7; visitation 1.15e-6; NLL 7.8e-8.
+/// κ (absolute).
+const KAPPA_TOL: f64 = 5e-7;
+/// Every input channel (max abs).
+const CHANNEL_TOL: f64 = 3e-6;
+/// The network's reward (max abs).
+const REWARD_TOL: f64 = 4e-6;
+/// Value and both visitation maps (max abs).
+const MDP_TOL: f64 = 1e-5;
+/// NLL of the future path.
+const NLL_TOL: f64 = 1e-6;
+
 #[test]
 fn input_channels_match_the_golden_file() {
     let Some(dir) = common::reference_dir("input_channels_match_the_golden_file") else { return };
@@ -22,12 +37,11 @@ fn input_channels_match_the_golden_file() {
     let hw = 6400;
     let kappa_golden = golden["kinematics"]["kappa"].as_f64().unwrap();
     eprintln!("kappa: kinirl {} golden {kappa_golden}", kin.kappa);
-    assert!((kin.kappa - kappa_golden).abs() < 1e-3, "κ {} vs {kappa_golden}", kin.kappa);
+    assert!((kin.kappa - kappa_golden).abs() <= KAPPA_TOL, "κ {} vs {kappa_golden}", kin.kappa);
     for c in 0..10 {
         let err = common::max_abs_diff(&got[c * hw..(c + 1) * hw], &want[c * hw..(c + 1) * hw]);
-        let tol = if c == 5 { 1e-3 } else { 1e-4 };
         eprintln!("channel {c}: max abs error {err:.3e}");
-        assert!(err <= tol, "channel {c}: {err}");
+        assert!(err <= CHANNEL_TOL, "channel {c}: {err}");
     }
 }
 
@@ -71,16 +85,16 @@ fn value_policy_svf_nll_and_hausdorff_match_the_golden_file_from_its_reward() {
          nll {} vs {nll_golden}, uniform {} vs {}, hausdorff {} vs {h_golden}",
         v.iterations, nll.value, uniform.value, golden["nll_future_uniform_policy"], h.hausdorff_mean
     );
-    assert!(verr <= 1e-3, "value {verr}");
-    assert!(serr <= 1e-3, "svf_future {serr}");
-    assert!(perr <= 1e-3, "svf_center_past_len {perr}");
-    assert!((nll.value - nll_golden).abs() <= 1e-4, "nll {} vs {nll_golden}", nll.value);
+    assert!(verr <= MDP_TOL, "value {verr}");
+    assert!(serr <= MDP_TOL, "svf_future {serr}");
+    assert!(perr <= MDP_TOL, "svf_center_past_len {perr}");
+    assert!((nll.value - nll_golden).abs() <= NLL_TOL, "nll {} vs {nll_golden}", nll.value);
     assert!((uniform.value - golden["nll_future_uniform_policy"].as_f64().unwrap()).abs() < 1e-9);
     assert!((h.hausdorff_mean - h_golden).abs() <= 0.1, "hausdorff {} vs {h_golden}", h.hausdorff_mean);
 }
 
 /// Issue 2's fidelity check: the imported authors' network applied to the golden
-/// `input_channels` reproduces the golden `reward` (max abs error ≤ 1e-4), and the whole
+/// `input_channels` reproduces the golden `reward` (max abs error ≤ [`REWARD_TOL`]), and the whole
 /// pipeline from the raw files reproduces the golden reward, value, SVF and NLL.
 #[test]
 fn authors_network_reproduces_the_golden_reward() {
@@ -94,7 +108,7 @@ fn authors_network_reproduces_the_golden_reward() {
     let reward: Vec<f64> = net.predict(&input).unwrap().data().iter().map(|&v| v as f64).collect();
     let err = common::max_abs_diff(&reward, &common::flat(&golden["reward"]));
     eprintln!("reward from golden input: max abs error {err:.3e}");
-    assert!(err <= 1e-4, "reward error {err}");
+    assert!(err <= REWARD_TOL, "reward error {err}");
 }
 
 /// `kinirl predict` on the raw files prints the golden NLL.
@@ -129,4 +143,24 @@ fn predict_prints_the_golden_nll() {
         assert!(out.join(f).is_file(), "{f}");
     }
     std::fs::remove_dir_all(&out).unwrap();
+}
+
+/// Without the reference data a fidelity test says so loudly and passes outside CI, and fails
+/// under `CI=true` (this test binary, rerun on one test with the folder pointed elsewhere).
+#[test]
+fn missing_reference_data_fails_under_ci_only() {
+    let run = |ci: &str| {
+        std::process::Command::new(std::env::current_exe().unwrap())
+            .args(["--exact", "input_channels_match_the_golden_file", "--nocapture"])
+            .env("KINIRL_REFERENCE_DIR", std::env::temp_dir().join("kinirl-no-reference-here"))
+            .env("CI", ci)
+            .output()
+            .unwrap()
+    };
+    let outside = run("false");
+    let text = String::from_utf8_lossy(&outside.stderr);
+    assert!(outside.status.success() && text.contains("REFERENCE DATA MISSING"), "{text}");
+    let under_ci = run("true");
+    let text = format!("{}{}", String::from_utf8_lossy(&under_ci.stdout), String::from_utf8_lossy(&under_ci.stderr));
+    assert!(!under_ci.status.success() && text.contains("CI must provide it"), "{text}");
 }

@@ -505,7 +505,7 @@ mod tests {
 
     /// A file of the authors' published example data, or `None` (said loudly) when absent.
     fn reference_file(name: &str) -> Option<PathBuf> {
-        crate::io::reference_dir(name).map(|d| d.join("upstream-example").join(name))
+        crate::io::reference_dir_for_test(name).map(|d| d.join("upstream-example").join(name))
     }
 
     fn temp_path(name: &str) -> PathBuf {

@@ -3,15 +3,10 @@
 
 use std::path::PathBuf;
 
-/// The authors' reference data, or `None` after saying loudly that it is missing — outside CI.
-/// Under CI (`CI=true`) a missing reference folder fails the test: CI must check the fidelity.
+/// The authors' reference data, or `None` after saying loudly that it is missing — outside CI;
+/// under CI (`CI=true`) a missing folder fails the test (see `kinirl::io::reference_dir_for_test`).
 pub fn reference_dir(test: &str) -> Option<PathBuf> {
-    let found = kinirl::io::reference_dir(test);
-    assert!(
-        found.is_some() || std::env::var("CI").as_deref() != Ok("true"),
-        "`{test}`: the authors' reference data is missing, and CI=true: CI must provide it (KINIRL_REFERENCE_DIR, .ci/run)"
-    );
-    found
+    kinirl::io::reference_dir_for_test(test)
 }
 
 /// The golden file as JSON.
