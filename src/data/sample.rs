@@ -82,6 +82,9 @@ fn read_path(mat: &MatFile, name: &str, grid: Grid, policy: PathPolicy) -> Resul
     match policy {
         PathPolicy::Error => grid.check_path(&cells, &source)?,
         PathPolicy::Repair => {
+            // On the grid first: filling the gap to a far-off cell would take as many cells
+            // as the distance (found by fuzzing: one cell at x ≈ 10⁹ exhausted the memory).
+            grid.check_cells(&cells, &source)?;
             let fixed = repair_path(&cells);
             times = fixed.iter().map(|&(_, i)| times[i]).collect();
             cells = fixed.into_iter().map(|(c, _)| c).collect();
@@ -94,15 +97,20 @@ fn read_path(mat: &MatFile, name: &str, grid: Grid, policy: PathPolicy) -> Resul
 impl Sample {
     /// Reads a sample file; its grid is the size of its `feat` maps.
     pub fn read(path: &Path, policy: PathPolicy) -> Result<Sample> {
-        let mat = MatFile::read(path)?;
+        Sample::from_mat(&MatFile::read(path)?, policy)
+    }
+
+    /// The sample a parsed MAT-file holds (its `path` names it in errors).
+    pub fn from_mat(mat: &MatFile, policy: PathPolicy) -> Result<Sample> {
+        let path = mat.path.as_path();
         let feat = mat.get_shaped("feat", &[ENV_CHANNELS, usize::MAX, usize::MAX])?;
         let grid = Grid { rows: feat.dims[1], cols: feat.dims[2] };
         if grid.is_empty() {
             return Err(Error::format(path, "variable `feat`", format!("an empty map, dims {:?}", feat.dims)));
         }
         let feat = Tensor::from_vec(&[ENV_CHANNELS, grid.rows, grid.cols], feat.to_f32_vec())?;
-        let past = read_path(&mat, "past_traj", grid, policy)?;
-        let future = read_path(&mat, "future_traj", grid, policy)?;
+        let past = read_path(mat, "past_traj", grid, policy)?;
+        let future = read_path(mat, "future_traj", grid, policy)?;
         let optional = |name: &str| -> Result<Option<Vec<f32>>> {
             if mat.vars.iter().any(|v| v.name == name) {
                 Ok(Some(mat.get_shaped(name, &[grid.rows, grid.cols])?.to_f32_vec()))
@@ -148,5 +156,31 @@ impl Sample {
     /// Writes the sample in the authors' layout, atomically.
     pub fn write(&self, path: &Path) -> Result<()> {
         write_mat(path, &self.to_mat_vars())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::mat::{to_bytes, MatVar};
+
+    /// A 6×5 sample whose future path is `future` (rows of x, y, t, 0).
+    fn sample_with_future(future: &[f64]) -> Result<Sample> {
+        let n = ENV_CHANNELS * 6 * 5;
+        let feat = MatVar::f32("feat", &[ENV_CHANNELS, 6, 5], vec![0.5; n]);
+        let past = MatVar::f64("past_traj", &[2, 4], vec![1.0, 1.0, 0.0, 0.0, 2.0, 1.0, 0.5, 0.0]);
+        let fut = MatVar::f64("future_traj", &[future.len() / 4, 4], future.to_vec());
+        let mat = MatFile::parse(Path::new("s.mat"), &to_bytes(&[feat, past, fut]))?;
+        Sample::from_mat(&mat, PathPolicy::Repair)
+    }
+
+    /// Repair fills gaps on the grid, and refuses a cell off the grid before filling the gap to
+    /// it (which, for a far-off cell, would take as many cells as the distance).
+    #[test]
+    fn repair_fills_gaps_and_refuses_far_off_cells_first() {
+        let s = sample_with_future(&[2.0, 1.0, 0.0, 0.0, 4.0, 1.0, 1.0, 0.0]).unwrap();
+        assert_eq!(s.future.cells, [(2, 1), (3, 1), (4, 1)]);
+        let far = sample_with_future(&[2.0, 1.0, 0.0, 0.0, 1e12, 1.0, 1.0, 0.0]).unwrap_err().to_string();
+        assert!(far.contains("s.mat `future_traj`, index 1") && far.contains("outside the 6×5 grid"), "{far}");
     }
 }

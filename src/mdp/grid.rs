@@ -82,19 +82,26 @@ impl Grid {
         ACTIONS.iter().position(|&(dx, dy)| (a.0 + dx, a.1 + dy) == b)
     }
 
+    /// Checks that every cell of `path` is on the grid. The error names `source` (a file) and
+    /// the offending index.
+    pub fn check_cells(&self, path: &[Cell], source: &str) -> Result<()> {
+        match path.iter().position(|&c| !self.contains(c)) {
+            Some(i) => Err(Error::invalid(
+                format!("path in {source}, index {i}"),
+                format!("cell {:?} is outside the {}×{} grid", path[i], self.rows, self.cols),
+            )),
+            None => Ok(()),
+        }
+    }
+
     /// Checks that `path` is non-empty, on the grid and made of unit 4-connected moves. The
     /// error names `source` (a file) and the offending index.
     pub fn check_path(&self, path: &[Cell], source: &str) -> Result<()> {
         if path.is_empty() {
             return Err(Error::invalid(format!("path in {source}"), "it is empty"));
         }
+        self.check_cells(path, source)?;
         for (i, &c) in path.iter().enumerate() {
-            if !self.contains(c) {
-                return Err(Error::invalid(
-                    format!("path in {source}, index {i}"),
-                    format!("cell {c:?} is outside the {}×{} grid", self.rows, self.cols),
-                ));
-            }
             if i > 0 && Self::action_between(path[i - 1], c).is_none() {
                 return Err(Error::invalid(
                     format!("path in {source}, index {i}"),
