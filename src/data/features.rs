@@ -74,7 +74,12 @@ impl Normalisation {
 
     /// Reads a `data_mean_std.mat` file (float32 1×1 `<channel>_mean` / `<channel>_std`).
     pub fn read(path: &Path) -> Result<Self> {
-        let mat = MatFile::read(path)?;
+        Normalisation::from_mat(&MatFile::read(path)?)
+    }
+
+    /// The normalisation a parsed `data_mean_std.mat` holds (its `path` names it in errors).
+    pub fn from_mat(mat: &MatFile) -> Result<Self> {
+        let path = mat.path.as_path();
         let mut vals = [(0.0, 0.0); 4];
         for (slot, name) in vals.iter_mut().zip(STAT_NAMES) {
             let get = |suffix: &str| -> Result<f64> {

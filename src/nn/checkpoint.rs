@@ -63,11 +63,16 @@ fn to_bytes(tensors: &[(String, Tensor<f32>)], meta: &str) -> Result<Vec<u8>> {
 
 /// Reads all tensors and the `kinirl` metadata string of a safetensors file.
 pub fn read_safetensors(path: &Path) -> Result<(NamedTensors, Option<String>)> {
-    let bytes = crate::io::read(path)?;
+    parse_safetensors(path, &crate::io::read(path)?)
+}
+
+/// Parses the bytes of a safetensors file (`path` names it in errors): its tensors and its
+/// `kinirl` metadata string.
+pub fn parse_safetensors(path: &Path, bytes: &[u8]) -> Result<(NamedTensors, Option<String>)> {
     let corrupt = |d: String| Error::format(path, "safetensors data", d);
     let st =
-        SafeTensors::deserialize(&bytes).map_err(|e| corrupt(format!("{e} (truncated or not a safetensors file?)")))?;
-    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| corrupt(e.to_string()))?;
+        SafeTensors::deserialize(bytes).map_err(|e| corrupt(format!("{e} (truncated or not a safetensors file?)")))?;
+    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| corrupt(e.to_string()))?;
     let meta = header.metadata().as_ref().and_then(|m| m.get(META_KEY).cloned());
     let mut names: Vec<String> = st.names().iter().map(|s| s.to_string()).collect();
     names.sort();
@@ -101,7 +106,12 @@ pub fn save_model(path: &Path, net: &Network, meta: &CheckpointMeta) -> Result<(
 
 /// Reads a model checkpoint written by [`save_model`].
 pub fn load_model(path: &Path) -> Result<(Network, CheckpointMeta)> {
-    let (tensors, meta) = read_safetensors(path)?;
+    parse_model(path, &crate::io::read(path)?)
+}
+
+/// Parses the bytes of a model checkpoint (`path` names it in errors).
+pub fn parse_model(path: &Path, bytes: &[u8]) -> Result<(Network, CheckpointMeta)> {
+    let (tensors, meta) = parse_safetensors(path, bytes)?;
     let meta = parse_meta(path, meta)?;
     let mut net = Network::new(meta.network.clone(), InitScheme::Authors, 0)?;
     net.load_state(&tensors, &path.display().to_string())?;
