@@ -20,6 +20,7 @@ use crate::error::{Error, Result};
 use crate::mdp::{Backup, SoftmaxSchedule, Sweep, ValueIterationConfig};
 use crate::nn::optim::OptimizerConfig;
 use crate::nn::{InitScheme, NetworkConfig};
+use crate::transfer::RealSamples;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -186,11 +187,20 @@ pub struct EvaluateSettings {
     pub k: usize,
     /// EKF settings.
     pub ekf: EkfConfig,
+    /// Real samples trained methods are also scored on ([`crate::transfer`]; default the
+    /// authors' examples in the reference folder).
+    pub transfer: RealSamples,
 }
 
 impl Default for EvaluateSettings {
     fn default() -> Self {
-        EvaluateSettings { split: Split::Test, samples: 1000, k: 20, ekf: EkfConfig::default() }
+        EvaluateSettings {
+            split: Split::Test,
+            samples: 1000,
+            k: 20,
+            ekf: EkfConfig::default(),
+            transfer: RealSamples::default(),
+        }
     }
 }
 

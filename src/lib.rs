@@ -7,6 +7,7 @@
 pub mod alloc;
 pub mod autograd;
 pub mod baselines;
+pub mod calibration;
 pub mod config;
 pub mod error;
 pub mod evaluate;
@@ -25,6 +26,7 @@ pub mod simd;
 pub mod tensor;
 pub mod trace;
 pub mod train;
+pub mod transfer;
 pub mod viewer;
 pub mod viz;
 
@@ -35,3 +37,4 @@ pub mod nn;
 pub mod predict;
 pub mod progress;
 pub mod realism;
+pub mod recovery;

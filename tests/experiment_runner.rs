@@ -2,6 +2,8 @@
 //! the table, a second invocation skips every finished run, three shards collected give the
 //! same table as one unsharded run, and another experiment containing identical runs copies them.
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
@@ -48,6 +50,23 @@ fn run_resume_and_shards_give_one_table() {
     }
     for f in ["table.md", "table.csv", "table.json", "plan.json"] {
         assert!(a.join("runs/tiny").join(f).is_file(), "{f}");
+    }
+    // Trained methods are also scored on the authors' real samples, beside their model.
+    if common::reference_dir("runner transfer table").is_some() {
+        let transfer =
+            table.split("## Transfer to real samples").nth(1).unwrap_or_else(|| panic!("no transfer in\n{table}"));
+        for row in [
+            "| Authors' model (real training data) | 0.626 |",
+            "| Authors' model, kinematics alone |",
+            "| BC |",
+            "| Ours |",
+        ] {
+            assert!(transfer.contains(row), "{row} missing from\n{transfer}");
+        }
+        assert!(!transfer.contains("| EKF |") && !transfer.contains("| Random |"), "{transfer}");
+        // Ours over its two seeds: an interval per real sample.
+        let ours = transfer.lines().find(|l| l.starts_with("| Ours |")).unwrap();
+        assert_eq!(ours.matches(" ± ").count(), 4, "{ours}");
     }
     // Every run directory records its resolved configuration, seed and code version.
     let plan: serde_json::Value =

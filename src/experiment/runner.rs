@@ -22,6 +22,7 @@ use crate::evaluate::{evaluate, MethodReport, SampleResult};
 use crate::method::{Method, MethodKind};
 use crate::progress::Progress;
 use crate::train::{self, TrainSummary, Trainer};
+use crate::transfer;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -47,6 +48,10 @@ pub struct RunResult {
     pub train: Option<TrainSummary>,
     /// The evaluation report.
     pub report: MethodReport,
+    /// Trained methods: scores on the real samples of `evaluate.transfer` (none when off or
+    /// when the samples are missing).
+    #[serde(default)]
+    pub transfer: Option<Vec<crate::transfer::SampleScore>>,
 }
 
 /// Generates the experiment's dataset if it is missing (into a temporary directory renamed into
@@ -165,6 +170,17 @@ pub fn execute(plan: &RunPlan, exp_name: &str, data: &Dataset, out: &Path) -> Re
         (None, Method::untrained(kind)?)
     };
     let results: Vec<SampleResult> = evaluate(&method, items, &data.norm, cfg, eval_seed)?;
+    let transfer = match cfg.evaluate.transfer.dir().filter(|_| kind.trains()) {
+        Some(dir) => Some(transfer::score(
+            &method,
+            &crate::data::real::load_samples(&dir)?,
+            &data.norm,
+            cfg,
+            transfer::Input::Observed,
+            eval_seed,
+        )?),
+        None => None,
+    };
     let result = RunResult {
         hash: plan.hash.clone(),
         id: plan.id.clone(),
@@ -175,6 +191,7 @@ pub fn execute(plan: &RunPlan, exp_name: &str, data: &Dataset, out: &Path) -> Re
         code_version,
         train,
         report: MethodReport::new(&plan.method.name, &results),
+        transfer,
     };
     crate::io::write_json_atomic(&dir.join("samples.json"), &results)?;
     crate::io::write_json_atomic(&dir.join("result.json"), &result)?;
@@ -373,6 +390,28 @@ pub fn plan_listing(exp: &Experiment, name: &str, path: &Path) -> Result<String>
     Ok(text)
 }
 
+/// The transfer table ([`crate::transfer`]) of the table's rows whose runs scored real samples,
+/// under the authors' model on the same samples, in markdown and as rows; `None` when none did.
+fn transfer_table(
+    plan: &[RunPlan],
+    rows: &[super::table::Row],
+    results: &[RunResult],
+) -> Result<Option<(String, Vec<transfer::TransferRow>)>> {
+    let Some(dir) = plan.first().and_then(|p| p.config.evaluate.transfer.dir()) else { return Ok(None) };
+    let rows = super::table::transfer_rows(rows, results)?;
+    if rows.is_empty() {
+        return Ok(None);
+    }
+    let reference = match crate::io::find_reference_dir() {
+        Some(_) => Some(transfer::authors_reference(&dir, &plan[0].config, 0)?),
+        None => {
+            eprintln!("transfer: the authors' model is not at hand (no reference folder); its rows are left out");
+            None
+        }
+    };
+    Ok(Some((transfer::markdown(&dir, &rows, reference.as_ref())?, rows)))
+}
+
 /// Reads every finished run of the plan and writes `table.md`, `table.csv` and `table.json`
 /// into the experiment's output directory. Returns the markdown and the ids of missing runs.
 pub fn collect(exp: &Experiment, name: &str, path: &Path) -> Result<(String, Vec<String>)> {
@@ -396,6 +435,10 @@ pub fn collect(exp: &Experiment, name: &str, path: &Path) -> Result<(String, Vec
     }
     let rows = super::table::rows(exp, &plan, &results, &samples);
     let mut md = super::table::markdown(name, &exp.description, &rows);
+    let transfer = transfer_table(&plan, &rows, &results)?;
+    if let Some((table, _)) = &transfer {
+        md.push_str(table);
+    }
     if !missing.is_empty() {
         md.push_str(&format!("\n**Incomplete:** {} of {} runs have no result yet.\n", missing.len(), plan.len()));
     }
@@ -403,7 +446,10 @@ pub fn collect(exp: &Experiment, name: &str, path: &Path) -> Result<(String, Vec
     crate::io::write_atomic(&out.join("table.csv"), super::table::csv(&rows).as_bytes())?;
     crate::io::write_json_atomic(
         &out.join("table.json"),
-        &serde_json::json!({ "experiment": name, "code_version": crate::io::code_version(), "rows": rows, "missing": missing }),
+        &serde_json::json!({
+            "experiment": name, "code_version": crate::io::code_version(), "rows": rows, "missing": missing,
+            "transfer": transfer.map(|(_, rows)| rows),
+        }),
     )?;
     Ok((md, missing))
 }

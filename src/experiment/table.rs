@@ -8,8 +8,10 @@
 
 use super::runner::RunResult;
 use super::{Experiment, RunPlan};
+use crate::error::Result;
 use crate::metrics::nan_as_null;
 use crate::metrics::{mean_ci, MeanCi};
+use crate::transfer::TransferRow;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -163,6 +165,27 @@ fn point_label(p: &BTreeMap<String, Value>) -> String {
         return String::new();
     }
     p.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(", ")
+}
+
+/// The transfer rows ([`crate::transfer`]) of the table's rows whose runs scored real samples:
+/// each row's runs (its seeds) aggregated per real sample, labelled like the row.
+pub fn transfer_rows(rows: &[Row], results: &[RunResult]) -> Result<Vec<TransferRow>> {
+    let mut out = Vec::new();
+    for row in rows {
+        let scores: Vec<&[crate::transfer::SampleScore]> = results
+            .iter()
+            .filter(|r| r.method == row.method && row.seeds.contains(&r.seed) && matches(&r.point, &row.point))
+            .filter_map(|r| r.transfer.as_deref())
+            .collect();
+        if !scores.is_empty() {
+            let label = match point_label(&row.point) {
+                p if p.is_empty() => row.method.clone(),
+                p => format!("{} ({p})", row.method),
+            };
+            out.push(TransferRow::over_seeds(&label, &scores)?);
+        }
+    }
+    Ok(out)
 }
 
 /// The table as markdown, laid out like the paper's Table 1 (one block per sweep point).
