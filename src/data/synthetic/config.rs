@@ -283,8 +283,17 @@ pub struct CoverConfig {
     /// Default 0.5.
     pub min_height_fraction: f64,
     /// Grass shoulder on each side of a trail, m: no obstacle closer to the trail edge (the
-    /// real crops' maximum height rises 2–4 m within a few metres of the trail). Default 2.5.
+    /// real crops' maximum height rises 2–4 m within a few metres of the trail). Default 1.5.
     pub shoulder_m: f64,
+    /// Width of the band beyond a trail's shoulder, outside woodland, where shrubs and young
+    /// trees line the trail (the real crops' maximum height stands 2–4 m above the trail within
+    /// a few metres of it, and their height contrast between path and surroundings is −0.6 to
+    /// −1.05 sd), m. Default 4.
+    pub edge_band_m: f64,
+    /// Bushes per 100 m² of that band. Default 12.
+    pub edge_bush_density: f64,
+    /// Trees per 100 m² of that band. Default 3.
+    pub edge_tree_density: f64,
     /// Obstacle-free radius around every junction, m. Default 12.
     pub junction_clearance_m: f64,
     /// Fraction of a trail shoulder's cells that are tall grass (noise patches). Default 0.5.
@@ -315,7 +324,10 @@ impl Default for CoverConfig {
             rock_radius_m: [0.6, 1.5],
             dome_falloff: 0.5,
             min_height_fraction: 0.5,
-            shoulder_m: 2.0,
+            shoulder_m: 1.5,
+            edge_band_m: 4.0,
+            edge_bush_density: 12.0,
+            edge_tree_density: 3.0,
             junction_clearance_m: 12.0,
             shoulder_tall_grass_fraction: 0.5,
         }
@@ -855,6 +867,9 @@ impl GeneratorConfig {
                 c.open_bush_density,
                 c.rock_density,
                 c.shoulder_m,
+                c.edge_band_m,
+                c.edge_bush_density,
+                c.edge_tree_density,
                 c.junction_clearance_m,
                 c.vegetation_detail,
             ]

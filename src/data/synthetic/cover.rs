@@ -16,7 +16,8 @@
 //!    The woodland floor is tall grass (rough but traversable, the paper's example of geometry
 //!    misleading).
 //! 4. **Instances.** Tree crowns and bushes (discs) are scattered densely in woodland and
-//!    sparsely in the open, rocks everywhere free; each instance has one drawn height and a
+//!    sparsely in the open and densely again along the trails' edges outside the woods (within
+//!    [`CoverConfig::edge_band_m`] of a shoulder), rocks everywhere free; each instance has one drawn height and a
 //!    dome-shaped profile. Bushes, trees and rocks are the obstacle classes.
 //!
 //! The cost map (ground truth for reward recovery) takes each class's
@@ -116,7 +117,7 @@ pub struct CoverMap {
     /// Per cell, the index of the clearing containing it.
     pub clearing_of: Vec<Option<u16>>,
     /// Per cell, the distance from the cell centre to the nearest trail edge, m (negative on
-    /// the trail; capped at the shoulder plus one metre).
+    /// the trail; capped at the shoulder and edge band plus one metre).
     pub trail_edge_m: Vec<f64>,
 }
 
@@ -148,6 +149,9 @@ enum Zone {
     Wood,
     /// Open free ground.
     Open,
+    /// Free ground within [`CoverConfig::edge_band_m`] of a shoulder's outer edge, outside
+    /// woodland: shrubs and young trees line the trail where the light reaches.
+    Edge,
 }
 
 /// An obstacle drawn as a dome of `height` over a disc of `radius`.
@@ -172,7 +176,7 @@ impl CoverMap {
         let centre_of = |k: usize| [(k / side) as f64 + 0.5, (k % side) as f64 + 0.5];
 
         // 1. Distance to the nearest trail edge.
-        let reach = config.shoulder_m + 1.0;
+        let reach = config.shoulder_m + config.edge_band_m + 1.0;
         let mut trail_edge_m = vec![reach; n];
         for t in &net.trails {
             for (k, w) in t.points.windows(2).enumerate() {
@@ -275,7 +279,13 @@ impl CoverMap {
                 Cover::ShortGrass
             };
             if free(k) && !junction_kept(centre_of(k)) {
-                zone[k] = if veg[k] >= wood_at { Zone::Wood } else { Zone::Open };
+                zone[k] = if veg[k] >= wood_at {
+                    Zone::Wood
+                } else if trail_edge_m[k] <= config.shoulder_m + config.edge_band_m {
+                    Zone::Edge
+                } else {
+                    Zone::Open
+                };
             }
         }
 
@@ -293,6 +303,7 @@ impl CoverMap {
         let cells_of = |z: Zone| -> Vec<usize> { (0..n).filter(|&k| zone[k] == z).collect() };
         let wood_cells = cells_of(Zone::Wood);
         let open_cells = cells_of(Zone::Open);
+        let edge_cells = cells_of(Zone::Edge);
         let free_cells: Vec<usize> = (0..n).filter(|&k| zone[k] != Zone::Kept).collect();
         let mut instances = Vec::new();
         for (cells, class, density, radius) in [
@@ -300,6 +311,8 @@ impl CoverMap {
             (&wood_cells, Cover::Bush, config.bush_density, config.bush_radius_m),
             (&open_cells, Cover::Tree, config.open_tree_density, config.tree_radius_m),
             (&open_cells, Cover::Bush, config.open_bush_density, config.bush_radius_m),
+            (&edge_cells, Cover::Tree, config.edge_tree_density, config.tree_radius_m),
+            (&edge_cells, Cover::Bush, config.edge_bush_density, config.bush_radius_m),
             (&free_cells, Cover::Rock, config.rock_density, config.rock_radius_m),
         ] {
             if cells.is_empty() {
