@@ -232,4 +232,31 @@ pub enum SweepAction {
         /// The experiment file.
         experiment: PathBuf,
     },
+    /// Check the plan and generate the dataset if it is missing (once, before the shards start).
+    Prepare {
+        /// The experiment file.
+        experiment: PathBuf,
+    },
+    /// Write a bash script that submits the sweep to Slurm: a prepare job, a job array of
+    /// shards after it and a collect job after the array (`bash SCRIPT` submits all three).
+    /// The jobs run this binary in the current directory, which the nodes must share.
+    Slurm {
+        /// The experiment file.
+        experiment: PathBuf,
+        /// Array tasks, each running one shard of the plan.
+        #[arg(long)]
+        shards: usize,
+        /// CPUs of each job (and its worker threads).
+        #[arg(long, default_value_t = 1)]
+        cpus_per_task: usize,
+        /// Time limit of each job, `HH:MM:SS` or `D-HH:MM:SS` (default: the partition's).
+        #[arg(long)]
+        time: Option<String>,
+        /// Partition (default: the cluster's).
+        #[arg(long)]
+        partition: Option<String>,
+        /// Write the script to this file instead of printing it.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }

@@ -11,7 +11,7 @@ use kinirl::config::{read_json, RunConfig};
 use kinirl::data::dataset::Dataset;
 use kinirl::data::sample::PathPolicy;
 use kinirl::data::synthetic::{self, GeneratorConfig};
-use kinirl::experiment::{runner, Experiment};
+use kinirl::experiment::{runner, slurm, Experiment};
 use kinirl::inspect::GradcheckConfig;
 use kinirl::predict::PredictConfig;
 use kinirl::trace::TraceConfig;
@@ -153,6 +153,21 @@ fn run(cli: Cli) -> Result<()> {
             emit(&md);
             if !missing.is_empty() {
                 eprintln!("warning: {} runs have no result yet: {}", missing.len(), missing.join(", "));
+            }
+        }
+        Command::Sweep { action: SweepAction::Prepare { experiment } } => {
+            let dir = slurm::prepare(&experiment)?;
+            eprintln!("dataset ready in {}", dir.display());
+        }
+        Command::Sweep { action: SweepAction::Slurm { experiment, shards, cpus_per_task, time, partition, out } } => {
+            let opts = slurm::SlurmOptions { shards, cpus_per_task, time, partition };
+            let script = slurm::Submission::of_this_process(&experiment)?.script(&opts)?;
+            match out {
+                Some(path) => {
+                    kinirl::io::write_atomic(&path, script.as_bytes())?;
+                    eprintln!("wrote {}: submit with `bash {}`", path.display(), path.display());
+                }
+                None => emit(&script),
             }
         }
         Command::Gradcheck {

@@ -19,6 +19,7 @@
 //! Every field, with its default, is listed in `docs/EXPERIMENTS.md`.
 
 pub mod runner;
+pub mod slurm;
 pub mod table;
 
 use crate::config::{from_json_value, RunConfig};
