@@ -29,6 +29,7 @@ use crate::evaluate::{evaluate, MethodReport, SampleResult};
 use crate::method::{Method, MethodKind};
 use crate::progress::Progress;
 use crate::train::{self, Resumable, TrainSummary, Trainer};
+use crate::transfer;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -60,6 +61,10 @@ pub struct RunResult {
     pub ekf_fit: Option<EkfFit>,
     /// The evaluation report.
     pub report: MethodReport,
+    /// Trained methods: scores on the real samples of `evaluate.transfer` (none when off or
+    /// when the samples are missing).
+    #[serde(default)]
+    pub transfer: Option<Vec<crate::transfer::SampleScore>>,
 }
 
 /// Generates the experiment's dataset if it is missing (into a temporary directory renamed into
@@ -212,6 +217,17 @@ pub fn execute(plan: &RunPlan, exp_name: &str, data: &Dataset, out: &Path) -> Re
         (None, _) => (None, Method::untrained(kind)?, None),
     };
     let results: Vec<SampleResult> = evaluate(&method, items, &data.norm, cfg, plan.seed)?;
+    let transfer = match cfg.evaluate.transfer.dir().filter(|_| kind.trains()) {
+        Some(dir) => Some(transfer::score(
+            &method,
+            &crate::data::real::load_samples(&dir)?,
+            &data.norm,
+            cfg,
+            transfer::Input::Observed,
+            plan.seed,
+        )?),
+        None => None,
+    };
     let result = RunResult {
         hash: plan.hash.clone(),
         id: plan.id.clone(),
@@ -224,6 +240,7 @@ pub fn execute(plan: &RunPlan, exp_name: &str, data: &Dataset, out: &Path) -> Re
         train,
         ekf_fit,
         report: MethodReport::new(&plan.method.name, &results),
+        transfer,
     };
     crate::io::write_json_atomic(&dir.join("samples.json"), &results)?;
     crate::io::write_json_atomic(&dir.join("result.json"), &result)?;
@@ -429,6 +446,28 @@ pub fn plan_listing(exp: &Experiment, name: &str, path: &Path) -> Result<String>
     Ok(text)
 }
 
+/// The transfer table ([`crate::transfer`]) of the table's rows whose runs scored real samples,
+/// under the authors' model on the same samples, in markdown and as rows; `None` when none did.
+fn transfer_table(
+    plan: &[RunPlan],
+    rows: &[super::table::Row],
+    results: &BTreeMap<String, RunResult>,
+) -> Result<Option<(String, Vec<transfer::TransferRow>)>> {
+    let Some(dir) = plan.first().and_then(|p| p.config.evaluate.transfer.dir()) else { return Ok(None) };
+    let rows = super::table::transfer_rows(rows, results)?;
+    if rows.is_empty() {
+        return Ok(None);
+    }
+    let reference = match crate::io::find_reference_dir() {
+        Some(_) => Some(transfer::authors_reference(&dir, &plan[0].config, 0)?),
+        None => {
+            eprintln!("transfer: the authors' model is not at hand (no reference folder); its rows are left out");
+            None
+        }
+    };
+    Ok(Some((transfer::markdown(&dir, &rows, reference.as_ref())?, rows)))
+}
+
 /// Reads every finished run of the plan and writes `table.md`, `table.csv` and `table.json`
 /// into the experiment's output directory; rows with results of another code version are
 /// marked stale (and `table.json` lists those runs). Returns the markdown and the ids of
@@ -456,6 +495,10 @@ pub fn collect(exp: &Experiment, name: &str, path: &Path) -> Result<(String, Vec
     let rows = super::table::rows(exp, &plan, &results, &samples, &code_version);
     let reference = exp.reference().map(|m| m.name.as_str());
     let mut md = super::table::markdown(name, &exp.description, &rows, reference);
+    let transfer = transfer_table(&plan, &rows, &results)?;
+    if let Some((table, _)) = &transfer {
+        md.push_str(table);
+    }
     if !missing.is_empty() {
         md.push_str(&format!("\n**Incomplete:** {} of {} runs have no result yet.\n", missing.len(), plan.len()));
     }
@@ -468,6 +511,7 @@ pub fn collect(exp: &Experiment, name: &str, path: &Path) -> Result<(String, Vec
         &serde_json::json!({
             "experiment": name, "code_version": code_version, "git_commit": crate::io::git_commit(),
             "reference": reference, "rows": rows, "missing": missing, "stale_runs": stale,
+            "transfer": transfer.map(|(_, rows)| rows),
         }),
     )?;
     Ok((md, missing))

@@ -17,10 +17,12 @@
 
 use super::runner::RunResult;
 use super::{Experiment, RunPlan};
+use crate::error::Result;
 use crate::evaluate::SAMPLED_POLICY;
 use crate::method::MethodKind;
 use crate::metrics::nan_as_null;
 use crate::metrics::{mean_ci, MeanCi};
+use crate::transfer::TransferRow;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -34,6 +36,8 @@ pub struct Row {
     pub method: String,
     /// Seeds aggregated.
     pub seeds: Vec<u64>,
+    /// The ids of the runs aggregated (one per seed).
+    pub runs: Vec<String>,
     /// NLL: over seeds (or over samples for one seed).
     pub nll: MeanCi,
     /// Hausdorff distance, likewise.
@@ -216,6 +220,7 @@ pub fn rows(
                 point: point.clone(),
                 method: m.name.clone(),
                 seeds: runs.iter().map(|r| r.seed).collect(),
+                runs: runs.iter().map(|r| r.id.clone()).collect(),
                 nll: agg(&|r| r.report.overall.nll),
                 hausdorff: agg(&|r| r.report.overall.hausdorff),
                 ade: agg(&|r| r.report.overall.ade),
@@ -237,6 +242,25 @@ fn point_label(p: &BTreeMap<String, Value>) -> String {
         return String::new();
     }
     p.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(", ")
+}
+
+/// The transfer rows ([`crate::transfer`]) of the table's rows whose runs scored real samples:
+/// each row's runs (its seeds, by [`Row::runs`]) aggregated per real sample, labelled like the
+/// row.
+pub fn transfer_rows(rows: &[Row], results: &BTreeMap<String, RunResult>) -> Result<Vec<TransferRow>> {
+    let mut out = Vec::new();
+    for row in rows {
+        let scores: Vec<&[crate::transfer::SampleScore]> =
+            row.runs.iter().filter_map(|id| results.get(id)).filter_map(|r| r.transfer.as_deref()).collect();
+        if !scores.is_empty() {
+            let label = match point_label(&row.point) {
+                p if p.is_empty() => row.method.clone(),
+                p => format!("{} ({p})", row.method),
+            };
+            out.push(TransferRow::over_seeds(&label, &scores)?);
+        }
+    }
+    Ok(out)
 }
 
 /// One `mean ± ci` cell pair of a paired comparison, or dashes.

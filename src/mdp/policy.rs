@@ -212,10 +212,14 @@ impl SoftmaxSchedule {
         Ok(())
     }
 
-    /// β at training step `step`.
+    /// β at training step `step`; exactly `end` from step `steps` on (the β evaluation and
+    /// model selection use, which a geometric `exp(ln …)` would miss by a rounding error).
     pub fn beta_at(&self, step: u64) -> f64 {
-        if self.anneal == Anneal::Constant || self.steps == 0 {
-            return if self.anneal == Anneal::Constant { self.start } else { self.end };
+        if self.anneal == Anneal::Constant {
+            return self.start;
+        }
+        if step >= self.steps {
+            return self.end;
         }
         let f = (step.min(self.steps) as f64) / self.steps as f64;
         match self.anneal {
@@ -295,6 +299,8 @@ mod tests {
         assert_eq!(lin.beta_at(99), 21.0);
         let geo = SoftmaxSchedule { anneal: Anneal::Geometric, start: 1.0, end: 100.0, steps: 2 };
         assert!((geo.beta_at(1) - 10.0).abs() < 1e-12);
+        let to_20 = SoftmaxSchedule { anneal: Anneal::Geometric, start: 1.0, end: 20.0, steps: 100 };
+        assert_eq!(to_20.beta_at(100), 20.0, "the schedule ends exactly at `end`");
         assert_eq!(SoftmaxSchedule::default().beta_at(1000), 20.0);
         assert!(SoftmaxSchedule { start: 0.0, ..Default::default() }.validate().is_err());
     }
