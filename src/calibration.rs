@@ -21,6 +21,8 @@
 
 use crate::error::{Error, Result};
 use crate::mdp::grid::{Cell, Grid};
+use crate::plot::{draw_text, Chart};
+use crate::viz::Image;
 use serde::{Deserialize, Serialize};
 
 /// The nominal levels scored.
@@ -83,6 +85,29 @@ pub fn calibration(visitation: &[f64], future: &[Cell], grid: Grid, cell_m2: f64
     }
     let final_log_lik = (visitation[grid.index(last)] / total).ln();
     Ok(Calibration { coverage, final_inside, area_m2, final_log_lik })
+}
+
+/// Okabe–Ito colours (distinguishable with colour-blindness), one per method in turn.
+const PALETTE: [[u8; 3]; 7] =
+    [[0, 114, 178], [213, 94, 0], [0, 158, 115], [204, 121, 167], [230, 159, 0], [86, 180, 233], [0, 0, 0]];
+
+/// The reliability plot: per method (name, mean coverage per level of [`LEVELS`]) the observed
+/// coverage against the nominal level, over the grey diagonal of perfect calibration, with a
+/// legend beneath.
+pub fn reliability_figure(methods: &[(String, Vec<f64>)]) -> Image {
+    let diagonal = vec![(0.0, 0.0), (1.0, 1.0)];
+    let mut chart = Chart::new("observed coverage vs nominal level p", "p").line(diagonal, [170, 170, 170]);
+    for (i, (_, coverage)) in methods.iter().enumerate() {
+        let points = LEVELS.iter().copied().zip(coverage.iter().copied()).collect();
+        chart = chart.line(points, PALETTE[i % PALETTE.len()]);
+    }
+    let (width, plot_height, line) = (420, 320, 10);
+    let mut img = Image::new(width, plot_height + line * methods.len() + 6, [255, 255, 255]);
+    img.blit(&chart.render(width, plot_height), 0, 0);
+    for (i, (name, _)) in methods.iter().enumerate() {
+        draw_text(&mut img, plot_height + 3 + i * line, 8, &format!("- {name}"), PALETTE[i % PALETTE.len()]);
+    }
+    img
 }
 
 #[cfg(test)]

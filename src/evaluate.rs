@@ -4,10 +4,14 @@
 //! between it and paths sampled from the method's policy (1000 by default); ADE/FDE of those
 //! samples and their minimum over the first K. For the EKF the Hausdorff distance reported (as
 //! in the paper) is that of its mean path; its sampled-path figures are recorded as well.
+//! Beyond the paper and its peers: how well an IRL method's reward recovers the true cost
+//! map of a synthetic sample ([`crate::recovery`]), and how calibrated every method's forecast
+//! distribution is ([`crate::calibration`]).
 //! Summaries give means with 95% intervals over samples, overall and broken down by
 //! trajectory type and situation. Samples whose NLL is infinite (a zero-probability step) are
 //! counted and reported, never averaged in.
 
+use crate::calibration::{self, Calibration, LEVELS};
 use crate::config::RunConfig;
 use crate::data::dataset::{Dataset, Item};
 use crate::data::features::Normalisation;
@@ -17,6 +21,7 @@ use crate::error::Result;
 use crate::method::Method;
 use crate::metrics::{self, mean_ci, MeanCi, Nll, SampledMetrics};
 use crate::progress::Progress;
+use crate::recovery::{self, Recovery};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -38,7 +43,14 @@ pub struct SampleResult {
     pub sampled: SampledMetrics,
     /// The EKF's mean-path metrics.
     pub mean_path: Option<SampledMetrics>,
+    /// Reward recovery against the true cost map (IRL methods on synthetic samples).
+    pub recovery: Option<Recovery>,
+    /// Calibration of the forecast's expected visitation over the future's horizon.
+    pub calibration: Calibration,
 }
+
+/// Area of one grid cell, m² (the paper's 1 m cells).
+const CELL_M2: f64 = 1.0;
 
 /// Samples forecast together (one network batch).
 const BATCH: usize = 16;
@@ -63,6 +75,16 @@ pub fn evaluate(
             let nll = metrics::nll_seq(&forecast.policies, future, &source)?;
             let sampled = metrics::sampled_metrics(&forecast.policies, future, ev.samples, ev.k, &mut rng)?;
             let mean_path = forecast.mean_path.map(|p| metrics::score_paths(&[p], future, 1));
+            let start = *future.first().ok_or_else(|| crate::error::Error::invalid(&source, "empty future path"))?;
+            let svf = crate::mdp::svf::expected_svf_seq(&forecast.policies, start, future.len())?;
+            let grid = item.sample.grid();
+            let calibration = calibration::calibration(&svf, future, grid, CELL_M2, &source)?;
+            let recovery = match (&forecast.reward, &item.sample.cost, &item.sample.cover) {
+                (Some(reward), Some(cost), Some(cover)) => {
+                    Some(recovery::reward_recovery(reward, cost, cover, &source)?)
+                }
+                _ => None,
+            };
             Ok(SampleResult {
                 id: item.info.id.clone(),
                 trajectory_type: item.info.trajectory_type.name().to_string(),
@@ -71,6 +93,8 @@ pub fn evaluate(
                 nll,
                 sampled,
                 mean_path,
+                recovery,
+                calibration,
             })
         })?;
         results.extend(scored);
@@ -79,8 +103,8 @@ pub fn evaluate(
 }
 
 /// `kinirl evaluate`: scores each method (a spec of [`Method::from_spec`]) on a split of the
-/// dataset in `data` and writes `table.md`, `samples.csv` (one line per method and sample) and
-/// `results.json` into `out`. Returns the table.
+/// dataset in `data` and writes `table.md`, `samples.csv` (one line per method and sample),
+/// `results.json` and the reliability plot `reliability.png` into `out`. Returns the table.
 pub fn evaluate_split(
     data: &Path,
     split: Split,
@@ -92,16 +116,29 @@ pub fn evaluate_split(
     let ds = Dataset::load(data, crate::data::sample::PathPolicy::Error)?;
     let items = ds.split(split);
     let mut reports = Vec::new();
-    let mut csv = String::from(
-        "method,id,trajectory_type,situation,nll,zero_probability_steps,hausdorff,ade,fde,min_ade,min_fde\n",
+    let mut csv = format!(
+        "method,id,trajectory_type,situation,nll,zero_probability_steps,hausdorff,ade,fde,min_ade,min_fde,\
+         reward_spearman,reward_auc,{},final_log_lik\n",
+        LEVELS
+            .iter()
+            .map(|p| format!("coverage_{0},final_inside_{0},area_m2_{0}", (p * 100.0).round()))
+            .collect::<Vec<_>>()
+            .join(",")
     );
+    let mut curves = Vec::new();
     let mut progress = Progress::new("evaluate", specs.len() as u64);
     for spec in specs {
         let (name, method) = Method::from_spec(spec)?;
         let results = evaluate(&method, items, &ds.norm, cfg, seed)?;
         for r in &results {
+            let c = &r.calibration;
+            let levels: Vec<String> = (0..LEVELS.len())
+                .map(|i| format!("{},{},{}", c.coverage[i], u8::from(c.final_inside[i]), c.area_m2[i]))
+                .collect();
+            let (rho, auc) =
+                r.recovery.map_or((String::new(), String::new()), |x| (x.spearman.to_string(), x.auc.to_string()));
             csv.push_str(&format!(
-                "{name},{},{},{},{},{},{},{},{},{},{}\n",
+                "{name},{},{},{},{},{},{},{},{},{},{},{rho},{auc},{},{}\n",
                 r.id,
                 r.trajectory_type,
                 r.situation.clone().unwrap_or_default(),
@@ -111,16 +148,23 @@ pub fn evaluate_split(
                 r.sampled.ade,
                 r.sampled.fde,
                 r.sampled.min_ade_k,
-                r.sampled.min_fde_k
+                r.sampled.min_fde_k,
+                levels.join(","),
+                c.final_log_lik
             ));
         }
         reports.push(MethodReport::new(&name, &results));
+        curves.push((
+            name.clone(),
+            reports.last().map_or(Vec::new(), |r| r.overall.coverage.iter().map(|m| m.mean).collect()),
+        ));
         progress.inc(1, &name);
     }
     progress.finish();
     let table = markdown(&reports, &format!("{} split of {}", split.name(), data.display()));
     crate::io::write_atomic(&out.join("table.md"), table.as_bytes())?;
     crate::io::write_atomic(&out.join("samples.csv"), csv.as_bytes())?;
+    calibration::reliability_figure(&curves).save_png(&out.join("reliability.png"))?;
     let json = serde_json::json!({
         "data": data.display().to_string(), "split": split, "methods": specs, "config": cfg,
         "code_version": crate::io::code_version(), "reports": reports,
@@ -148,6 +192,27 @@ pub struct Summary {
     pub min_ade: MeanCi,
     /// Minimum FDE over K samples.
     pub min_fde: MeanCi,
+    /// Spearman's ρ between reward and −cost (IRL methods on synthetic samples; none else).
+    #[serde(default)]
+    pub reward_spearman: MeanCi,
+    /// AUC of the reward for traversable vs obstacle cells.
+    #[serde(default)]
+    pub reward_auc: MeanCi,
+    /// Per level of [`LEVELS`], the share of future points inside the forecast's p-region.
+    #[serde(default)]
+    pub coverage: Vec<MeanCi>,
+    /// Per level, the share of samples whose final cell is inside it.
+    #[serde(default)]
+    pub final_coverage: Vec<MeanCi>,
+    /// Per level, the region's area, m².
+    #[serde(default)]
+    pub area_m2: Vec<MeanCi>,
+    /// Log-likelihood of the final cell under the normalised visitation (finite values).
+    #[serde(default)]
+    pub final_log_lik: MeanCi,
+    /// Samples whose final cell the forecast gave no mass (left out of `final_log_lik`).
+    #[serde(default)]
+    pub final_zero_mass: usize,
 }
 
 impl Summary {
@@ -155,6 +220,14 @@ impl Summary {
     pub fn of(results: &[&SampleResult]) -> Summary {
         let pick = |f: &dyn Fn(&SampleResult) -> f64| mean_ci(&results.iter().map(|r| f(r)).collect::<Vec<_>>());
         let finite: Vec<f64> = results.iter().map(|r| r.nll.value).filter(|v| v.is_finite()).collect();
+        let defined = |f: &dyn Fn(&SampleResult) -> Option<f64>| {
+            mean_ci(&results.iter().filter_map(|r| f(r)).filter(|v| v.is_finite()).collect::<Vec<_>>())
+        };
+        let per_level = |f: &dyn Fn(&Calibration, usize) -> f64| {
+            (0..LEVELS.len()).map(|i| pick(&|r| f(&r.calibration, i))).collect::<Vec<_>>()
+        };
+        let final_ll: Vec<f64> =
+            results.iter().map(|r| r.calibration.final_log_lik).filter(|v| v.is_finite()).collect();
         Summary {
             samples: results.len(),
             nll: mean_ci(&finite),
@@ -164,6 +237,13 @@ impl Summary {
             fde: pick(&|r| r.sampled.fde),
             min_ade: pick(&|r| r.sampled.min_ade_k),
             min_fde: pick(&|r| r.sampled.min_fde_k),
+            reward_spearman: defined(&|r| r.recovery.map(|x| x.spearman)),
+            reward_auc: defined(&|r| r.recovery.map(|x| x.auc)),
+            coverage: per_level(&|c, i| c.coverage[i]),
+            final_coverage: per_level(&|c, i| f64::from(u8::from(c.final_inside[i]))),
+            area_m2: per_level(&|c, i| c.area_m2[i]),
+            final_log_lik: mean_ci(&final_ll),
+            final_zero_mass: results.len() - final_ll.len(),
         }
     }
 }
@@ -254,6 +334,66 @@ pub fn markdown(reports: &[MethodReport], title: &str) -> String {
             for k in &keys {
                 match pick(r).get(k) {
                     Some(v) => s.push_str(&format!(" {} / {} |", v.nll.display(3), v.hausdorff.display(2))),
+                    None => s.push_str(" — |"),
+                }
+            }
+            s.push('\n');
+        }
+    }
+    s.push_str(&scores_markdown(reports));
+    s
+}
+
+/// The scores beyond the paper: reward recovery (IRL methods on synthetic samples; `N.A.`
+/// elsewhere) and calibration, overall and the main ones by situation.
+fn scores_markdown(reports: &[MethodReport]) -> String {
+    let pct = |p: f64| format!("{:.0}%", p * 100.0);
+    let levels = LEVELS.map(pct).join(" / ");
+    let na = |m: &MeanCi, digits| if m.n == 0 { "N.A.".to_string() } else { m.display(digits) };
+    let list = |v: &[MeanCi]| v.iter().map(|m| format!("{:.2}", m.mean)).collect::<Vec<_>>().join(" / ");
+    let mut s = format!(
+        "\n### Reward recovery and calibration\n\nρ: Spearman correlation of the reward with −cost over traversable \
+         cells; AUC: the reward separating traversable cells from obstacles (see `recovery`). Coverage: the share \
+         of the future's points (and of final cells) inside the smallest highest-density region holding p of the \
+         forecast's expected visitation, at p = {levels}; calibrated means coverage ≈ p (see `calibration`).\n\n\
+         | Method | ρ(reward, −cost) | AUC obstacles | coverage (points) | coverage (final cell) | area at 80%, m² | \
+         final-cell log-likelihood |\n|---|---|---|---|---|---|---|\n"
+    );
+    let at80 = LEVELS.iter().position(|&p| p == 0.8).unwrap_or(0);
+    for r in reports {
+        let o = &r.overall;
+        let ll = if o.final_zero_mass > 0 {
+            format!("{} ({} without mass)", o.final_log_lik.display(2), o.final_zero_mass)
+        } else {
+            o.final_log_lik.display(2)
+        };
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            r.method,
+            na(&o.reward_spearman, 3),
+            na(&o.reward_auc, 3),
+            list(&o.coverage),
+            list(&o.final_coverage),
+            o.area_m2.get(at80).map_or("—".into(), |m| m.display(0)),
+            ll
+        ));
+    }
+    let keys: std::collections::BTreeSet<&String> = reports.iter().flat_map(|r| r.by_situation.keys()).collect();
+    if !keys.is_empty() {
+        s.push_str("\n### ρ / coverage of the future's points at 80% by situation\n\n| Method |");
+        for k in &keys {
+            s.push_str(&format!(" {k} |"));
+        }
+        s.push_str(&format!("\n|---|{}\n", "---|".repeat(keys.len())));
+        for r in reports {
+            s.push_str(&format!("| {} |", r.method));
+            for k in &keys {
+                match r.by_situation.get(*k) {
+                    Some(v) => s.push_str(&format!(
+                        " {} / {} |",
+                        na(&v.reward_spearman, 2),
+                        v.coverage.get(at80).map_or("—".into(), |m| m.display(2))
+                    )),
                     None => s.push_str(" — |"),
                 }
             }

@@ -151,11 +151,13 @@ pub struct Forecast {
     /// The method's single forecast path, when it has one (the EKF's mean path, whose
     /// Hausdorff distance the paper reports for the EKF).
     pub mean_path: Option<Vec<Cell>>,
+    /// The reward map the policy was solved on (max-ent IRL methods), row-major.
+    pub reward: Option<Vec<f64>>,
 }
 
 impl Forecast {
     fn stationary(policy: Policy) -> Forecast {
-        Forecast { policies: vec![policy], mean_path: None }
+        Forecast { policies: vec![policy], mean_path: None, reward: None }
     }
 }
 
@@ -234,8 +236,18 @@ impl Method {
                     .par_iter()
                     .map(|s| input_channels(s, norm, &cfg.features).map(|(x, _)| x))
                     .collect::<Result<_>>()?;
-                let (_, policies) = self.run(&Tensor::stack(&inputs)?, cfg)?;
-                policies.into_par_iter().enumerate().map(|(i, p)| score(i, Forecast::stationary(p))).collect()
+                let (out, policies) = self.run(&Tensor::stack(&inputs)?, cfg)?;
+                let per = out.len() / samples.len().max(1);
+                let irl = self.kind.training().is_some_and(|(_, o)| o == Objective::MaxEntIrl);
+                policies
+                    .into_par_iter()
+                    .enumerate()
+                    .map(|(i, p)| {
+                        let output = &out.data()[i * per..(i + 1) * per];
+                        let reward = irl.then(|| irl::reward_map(samples[i].grid(), output));
+                        score(i, Forecast { reward, ..Forecast::stationary(p) })
+                    })
+                    .collect()
             }
             MethodKind::Random => samples
                 .par_iter()
@@ -247,7 +259,7 @@ impl Method {
                 .enumerate()
                 .map(|(i, s)| {
                     let f = ekf::forecast(s, &cfg.evaluate.ekf)?;
-                    score(i, Forecast { policies: f.policies, mean_path: Some(f.mean_path) })
+                    score(i, Forecast { policies: f.policies, mean_path: Some(f.mean_path), reward: None })
                 })
                 .collect(),
         }

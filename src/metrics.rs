@@ -163,6 +163,13 @@ pub struct MeanCi {
     pub n: usize,
 }
 
+impl Default for MeanCi {
+    /// No data: NaN mean and interval, `n = 0` (shown as `—`).
+    fn default() -> Self {
+        MeanCi { mean: f64::NAN, ci95: f64::NAN, n: 0 }
+    }
+}
+
 impl MeanCi {
     /// `mean ± ci95` with `digits` decimals (`—` without data, the mean alone without an
     /// interval).

@@ -48,6 +48,18 @@ fn run_resume_and_shards_give_one_table() {
     for method in ["EKF", "BC", "Random", "Ours"] {
         assert!(table.contains(&format!("| {method} |")), "{method} missing from\n{table}");
     }
+    // The scores beyond the paper: a reward map to recover the cost from only for ours (the
+    // rows of each sweep point), a calibration for every method.
+    let scores =
+        table.split("## Reward recovery and calibration").nth(1).unwrap_or_else(|| panic!("no scores in\n{table}"));
+    let scores = scores.split("\n## ").next().unwrap_or_default();
+    let score_rows: Vec<&str> = scores.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| Method")).collect();
+    assert!(score_rows.len() >= 4, "{scores}");
+    for r in &score_rows {
+        let cells: Vec<&str> = r.split(" | ").collect();
+        assert_eq!(cells[1] == "N.A.", !r.starts_with("| Ours"), "{r}");
+        assert_eq!(cells[3].split(" / ").count(), 4, "{r}");
+    }
     for f in ["table.md", "table.csv", "table.json", "plan.json"] {
         assert!(a.join("runs/tiny").join(f).is_file(), "{f}");
     }

@@ -435,6 +435,7 @@ pub fn collect(exp: &Experiment, name: &str, path: &Path) -> Result<(String, Vec
     }
     let rows = super::table::rows(exp, &plan, &results, &samples);
     let mut md = super::table::markdown(name, &exp.description, &rows);
+    md.push_str(&super::table::scores_markdown(&rows, &results));
     let transfer = transfer_table(&plan, &rows, &results)?;
     if let Some((table, _)) = &transfer {
         md.push_str(table);

@@ -172,20 +172,68 @@ fn point_label(p: &BTreeMap<String, Value>) -> String {
 pub fn transfer_rows(rows: &[Row], results: &[RunResult]) -> Result<Vec<TransferRow>> {
     let mut out = Vec::new();
     for row in rows {
-        let scores: Vec<&[crate::transfer::SampleScore]> = results
-            .iter()
-            .filter(|r| r.method == row.method && row.seeds.contains(&r.seed) && matches(&r.point, &row.point))
-            .filter_map(|r| r.transfer.as_deref())
-            .collect();
+        let scores: Vec<&[crate::transfer::SampleScore]> =
+            results_of(row, results).filter_map(|r| r.transfer.as_deref()).collect();
         if !scores.is_empty() {
-            let label = match point_label(&row.point) {
-                p if p.is_empty() => row.method.clone(),
-                p => format!("{} ({p})", row.method),
-            };
-            out.push(TransferRow::over_seeds(&label, &scores)?);
+            out.push(TransferRow::over_seeds(&row_label(row), &scores)?);
         }
     }
     Ok(out)
+}
+
+/// The runs a row aggregates.
+fn results_of<'a>(row: &'a Row, results: &'a [RunResult]) -> impl Iterator<Item = &'a RunResult> {
+    results.iter().filter(|r| r.method == row.method && row.seeds.contains(&r.seed) && matches(&r.point, &row.point))
+}
+
+/// The label of a row outside its sweep-point block.
+fn row_label(row: &Row) -> String {
+    match point_label(&row.point) {
+        p if p.is_empty() => row.method.clone(),
+        p => format!("{} ({p})", row.method),
+    }
+}
+
+/// The scores beyond the paper per row ([`crate::recovery`], [`crate::calibration`]) as
+/// markdown: each run's mean over test samples, then the mean over the row's seeds with its
+/// interval over seeds (over samples when one seed ran).
+pub fn scores_markdown(rows: &[Row], results: &[RunResult]) -> String {
+    use crate::calibration::LEVELS;
+    use crate::evaluate::Summary;
+    let at80 = LEVELS.iter().position(|&p| p == 0.8).unwrap_or(0);
+    let mut s = format!(
+        "\n## Reward recovery and calibration\n\nρ: Spearman correlation of the learned reward with −cost over \
+         traversable cells; AUC: the reward separating traversable cells from obstacles (N.A. without a reward map). \
+         Coverage: the share of the future's points inside the smallest highest-density region holding p of the \
+         forecast's expected visitation (p = {}); calibrated means coverage ≈ p.\n\n\
+         | Method | ρ(reward, −cost) | AUC obstacles | coverage at p | final cell inside at 80% | area at 80%, m² | \
+         final-cell log-likelihood |\n|---|---|---|---|---|---|---|\n",
+        LEVELS.map(|p| format!("{p}")).join(" / ")
+    );
+    for row in rows {
+        let runs: Vec<&Summary> = results_of(row, results).map(|r| &r.report.overall).collect();
+        let over = |f: &dyn Fn(&Summary) -> Option<MeanCi>| -> MeanCi {
+            let each: Vec<MeanCi> = runs.iter().filter_map(|x| f(x)).filter(|m| m.n > 0).collect();
+            match each.as_slice() {
+                [one] => *one,
+                many => mean_ci(&many.iter().map(|m| m.mean).collect::<Vec<_>>()),
+            }
+        };
+        let na = |m: MeanCi, digits| if m.n == 0 { "N.A.".to_string() } else { m.display(digits) };
+        let coverage: Vec<String> =
+            (0..LEVELS.len()).map(|i| format!("{:.2}", over(&|x| x.coverage.get(i).copied()).mean)).collect();
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            row_label(row),
+            na(over(&|x| Some(x.reward_spearman)), 3),
+            na(over(&|x| Some(x.reward_auc)), 3),
+            coverage.join(" / "),
+            na(over(&|x| x.final_coverage.get(at80).copied()), 2),
+            na(over(&|x| x.area_m2.get(at80).copied()), 0),
+            na(over(&|x| Some(x.final_log_lik)), 2),
+        ));
+    }
+    s
 }
 
 /// The table as markdown, laid out like the paper's Table 1 (one block per sweep point).
