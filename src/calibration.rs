@@ -28,6 +28,10 @@ use serde::{Deserialize, Serialize};
 /// The nominal levels scored.
 pub const LEVELS: [f64; 4] = [0.5, 0.8, 0.9, 0.95];
 
+/// The index in [`LEVELS`] of p = 0.8, the level the tables show alone.
+pub const AT_80: usize = 1;
+const _: () = assert!(LEVELS[AT_80] == 0.8);
+
 /// One sample's calibration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Calibration {

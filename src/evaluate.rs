@@ -15,7 +15,7 @@
 //! counted and reported, never averaged in.
 
 use crate::baselines::ekf;
-use crate::calibration::{self, Calibration, LEVELS};
+use crate::calibration::{self, Calibration, AT_80, LEVELS};
 use crate::config::RunConfig;
 use crate::data::dataset::{Dataset, Item};
 use crate::data::features::Normalisation;
@@ -335,11 +335,7 @@ pub fn markdown(reports: &[MethodReport], title: &str) -> String {
     );
     for r in reports {
         let o = &r.overall;
-        let nll = if o.infinite_nll > 0 {
-            format!("{} ({} infinite)", o.nll.display(3), o.infinite_nll)
-        } else {
-            o.nll.display(3)
-        };
+        let nll = o.nll.display_left_out(3, o.infinite_nll, "infinite");
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} | {} |\n",
             r.method,
@@ -402,7 +398,6 @@ pub fn markdown(reports: &[MethodReport], title: &str) -> String {
 fn scores_markdown(reports: &[MethodReport]) -> String {
     let pct = |p: f64| format!("{:.0}%", p * 100.0);
     let levels = LEVELS.map(pct).join(" / ");
-    let na = |m: &MeanCi, digits| if m.n == 0 { "N.A.".to_string() } else { m.display(digits) };
     let list = |v: &[MeanCi]| v.iter().map(|m| format!("{:.2}", m.mean)).collect::<Vec<_>>().join(" / ");
     let mut s = format!(
         "\n### Reward recovery and calibration\n\nρ: Spearman correlation of the reward with −cost over traversable \
@@ -412,22 +407,17 @@ fn scores_markdown(reports: &[MethodReport]) -> String {
          | Method | ρ(reward, −cost) | AUC obstacles | coverage (points) | coverage (final cell) | area at 80%, m² | \
          final-cell log-likelihood |\n|---|---|---|---|---|---|---|\n"
     );
-    let at80 = LEVELS.iter().position(|&p| p == 0.8).unwrap_or(0);
     for r in reports {
         let o = &r.overall;
-        let ll = if o.final_zero_mass > 0 {
-            format!("{} ({} without mass)", o.final_log_lik.display(2), o.final_zero_mass)
-        } else {
-            o.final_log_lik.display(2)
-        };
+        let ll = o.final_log_lik.display_left_out(2, o.final_zero_mass, "without mass");
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} | {} |\n",
             r.method,
-            na(&o.reward_spearman, 3),
-            na(&o.reward_auc, 3),
+            o.reward_spearman.display_or_na(3),
+            o.reward_auc.display_or_na(3),
             list(&o.coverage),
             list(&o.final_coverage),
-            o.area_m2.get(at80).map_or("—".into(), |m| m.display(0)),
+            o.area_m2.get(AT_80).map_or("—".into(), |m| m.display(0)),
             ll
         ));
     }
@@ -444,8 +434,8 @@ fn scores_markdown(reports: &[MethodReport]) -> String {
                 match r.by_situation.get(*k) {
                     Some(v) => s.push_str(&format!(
                         " {} / {} |",
-                        na(&v.reward_spearman, 2),
-                        v.coverage.get(at80).map_or("—".into(), |m| m.display(2))
+                        v.reward_spearman.display_or_na(2),
+                        v.coverage.get(AT_80).map_or("—".into(), |m| m.display(2))
                     )),
                     None => s.push_str(" — |"),
                 }

@@ -188,6 +188,24 @@ impl MeanCi {
             format!("{:.*} ± {:.*}", digits, self.mean, digits, self.ci95)
         }
     }
+
+    /// As [`MeanCi::display`], but `N.A.` without data (a score the method does not have).
+    pub fn display_or_na(&self, digits: usize) -> String {
+        if self.n == 0 {
+            "N.A.".into()
+        } else {
+            self.display(digits)
+        }
+    }
+
+    /// As [`MeanCi::display`], followed by `(count what)` when `count` values were left out.
+    pub fn display_left_out(&self, digits: usize, count: usize, what: &str) -> String {
+        if count > 0 {
+            format!("{} ({count} {what})", self.display(digits))
+        } else {
+            self.display(digits)
+        }
+    }
 }
 
 /// Serde for `f64` fields that may be NaN or infinite: `null` in JSON.

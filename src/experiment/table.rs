@@ -204,14 +204,7 @@ pub fn rows(
             let first = (point != &points[0]).then(|| runs_at(plan, results, m.kind, &points[0]));
             let against = reference.filter(|r| r.name != m.name).map(|r| runs_at(plan, results, r.kind, point));
             let (vs_first, vs_reference, partners) = comparisons(&runs, first, against, samples);
-            let over_seeds = runs.len() > 1;
-            let agg = |f: &dyn Fn(&RunResult) -> MeanCi| {
-                if over_seeds {
-                    mean_ci(&runs.iter().map(|r| f(r).mean).collect::<Vec<_>>())
-                } else {
-                    f(runs[0])
-                }
-            };
+            let agg = |f: &dyn Fn(&RunResult) -> MeanCi| over_seeds(&runs.iter().map(|r| f(r)).collect::<Vec<_>>());
             let sampled_policy = runs.iter().all(|r| r.report.overall.sampled_policy.is_some()).then(|| {
                 let sp = |r: &RunResult| r.report.overall.sampled_policy.clone().expect("checked above");
                 PathRow { hausdorff: agg(&|r| sp(r).hausdorff), ade: agg(&|r| sp(r).ade), fde: agg(&|r| sp(r).fde) }
@@ -225,7 +218,7 @@ pub fn rows(
                 hausdorff: agg(&|r| r.report.overall.hausdorff),
                 ade: agg(&|r| r.report.overall.ade),
                 fde: agg(&|r| r.report.overall.fde),
-                interval_over_seeds: over_seeds,
+                interval_over_seeds: runs.len() > 1,
                 infinite_nll: runs.iter().map(|r| r.report.overall.infinite_nll).sum(),
                 sampled_policy,
                 vs_first,
@@ -272,13 +265,21 @@ fn row_label(row: &Row) -> String {
     }
 }
 
+/// One score over a row's runs: a single run's mean with its interval over test samples, or
+/// the mean of several runs' means with its interval over seeds.
+fn over_seeds(each: &[MeanCi]) -> MeanCi {
+    match each {
+        [one] => *one,
+        many => mean_ci(&many.iter().map(|m| m.mean).collect::<Vec<_>>()),
+    }
+}
+
 /// The scores beyond the paper per row ([`crate::recovery`], [`crate::calibration`]) as
 /// markdown: each run's mean over test samples, then the mean over the row's seeds with its
 /// interval over seeds (over samples when one seed ran).
 pub fn scores_markdown(rows: &[Row], results: &BTreeMap<String, RunResult>) -> String {
-    use crate::calibration::LEVELS;
+    use crate::calibration::{AT_80, LEVELS};
     use crate::evaluate::Summary;
-    let at80 = LEVELS.iter().position(|&p| p == 0.8).unwrap_or(0);
     let mut s = format!(
         "\n## Reward recovery and calibration\n\nρ: Spearman correlation of the learned reward with −cost over \
          traversable cells; AUC: the reward separating traversable cells from obstacles (N.A. without a reward map). \
@@ -290,25 +291,20 @@ pub fn scores_markdown(rows: &[Row], results: &BTreeMap<String, RunResult>) -> S
     );
     for row in rows {
         let runs: Vec<&Summary> = results_of(row, results).map(|r| &r.report.overall).collect();
-        let over = |f: &dyn Fn(&Summary) -> Option<MeanCi>| -> MeanCi {
-            let each: Vec<MeanCi> = runs.iter().filter_map(|x| f(x)).filter(|m| m.n > 0).collect();
-            match each.as_slice() {
-                [one] => *one,
-                many => mean_ci(&many.iter().map(|m| m.mean).collect::<Vec<_>>()),
-            }
+        let over = |f: &dyn Fn(&Summary) -> Option<MeanCi>| {
+            over_seeds(&runs.iter().filter_map(|x| f(x)).filter(|m| m.n > 0).collect::<Vec<_>>())
         };
-        let na = |m: MeanCi, digits| if m.n == 0 { "N.A.".to_string() } else { m.display(digits) };
         let coverage: Vec<String> =
             (0..LEVELS.len()).map(|i| format!("{:.2}", over(&|x| x.coverage.get(i).copied()).mean)).collect();
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} | {} |\n",
             row_label(row),
-            na(over(&|x| Some(x.reward_spearman)), 3),
-            na(over(&|x| Some(x.reward_auc)), 3),
+            over(&|x| Some(x.reward_spearman)).display_or_na(3),
+            over(&|x| Some(x.reward_auc)).display_or_na(3),
             coverage.join(" / "),
-            na(over(&|x| x.final_coverage.get(at80).copied()), 2),
-            na(over(&|x| x.area_m2.get(at80).copied()), 0),
-            na(over(&|x| Some(x.final_log_lik)), 2),
+            over(&|x| x.final_coverage.get(AT_80).copied()).display_or_na(2),
+            over(&|x| x.area_m2.get(AT_80).copied()).display_or_na(0),
+            over(&|x| Some(x.final_log_lik)).display_or_na(2),
         ));
     }
     s
@@ -372,11 +368,7 @@ pub fn markdown(title: &str, description: &str, rows: &[Row], reference: Option<
             s.push_str(&format!("\n|{}\n", "---|".repeat(columns)));
             last = Some(&r.point);
         }
-        let nll = if r.infinite_nll > 0 {
-            format!("{} ({} infinite)", r.nll.display(3), r.infinite_nll)
-        } else {
-            r.nll.display(3)
-        };
+        let nll = r.nll.display_left_out(3, r.infinite_nll, "infinite");
         let label = if r.stale { format!("{} (stale)", r.method) } else { r.method.clone() };
         s.push_str(&format!(
             "| {label} | {} | {} | {} | {} | {} |",
