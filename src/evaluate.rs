@@ -63,6 +63,9 @@ impl SampleResult {
 /// Area of one grid cell, m² (the paper's 1 m cells).
 const CELL_M2: f64 = 1.0;
 
+/// Samples shown in `reward_vs_cost.png`.
+pub const FIGURE_SAMPLES: usize = 4;
+
 /// Samples forecast together (one network batch).
 const BATCH: usize = 16;
 
@@ -115,7 +118,10 @@ pub fn evaluate(
 
 /// `kinirl evaluate`: scores each method (a spec of [`Method::from_spec`]) on a split of the
 /// dataset in `data` and writes `table.md`, `samples.csv` (one line per method and sample),
-/// `results.json` and the reliability plot `reliability.png` into `out`. Returns the table.
+/// `results.json`, the reliability plot `reliability.png` and, when the split has ground-truth
+/// cost maps and a method has a reward map, `reward_vs_cost.png` (the learned rewards beside
+/// the true cost for the split's first [`FIGURE_SAMPLES`] such samples) into `out`. Returns
+/// the table.
 pub fn evaluate_split(
     data: &Path,
     split: Split,
@@ -138,6 +144,13 @@ pub fn evaluate_split(
             .join(",")
     );
     let mut curves = Vec::new();
+    let shown: Vec<&Sample> = items
+        .iter()
+        .map(|it| &it.sample)
+        .filter(|s| s.cost.is_some() && s.cover.is_some())
+        .take(FIGURE_SAMPLES)
+        .collect();
+    let (mut figure_methods, mut figure_rewards) = (Vec::new(), vec![Vec::new(); shown.len()]);
     let mut progress = Progress::new("evaluate", specs.len() as u64);
     for spec in specs {
         let (name, mut method) = Method::from_spec(spec)?;
@@ -175,6 +188,11 @@ pub fn evaluate_split(
                 c.final_log_lik
             ));
         }
+        let rewards = method.forecast(&shown, &ds.norm, cfg, |_, f| Ok(f.reward))?;
+        if let Some(rewards) = rewards.into_iter().collect::<Option<Vec<_>>>().filter(|r| !r.is_empty()) {
+            figure_methods.push(name.clone());
+            figure_rewards.iter_mut().zip(rewards).for_each(|(all, r)| all.push(r));
+        }
         reports.push(MethodReport::new(&name, &results));
         curves.push((
             name.clone(),
@@ -187,6 +205,23 @@ pub fn evaluate_split(
     crate::io::write_atomic(&out.join("table.md"), table.as_bytes())?;
     crate::io::write_atomic(&out.join("samples.csv"), csv.as_bytes())?;
     calibration::reliability_figure(&curves).save_png(&out.join("reliability.png"))?;
+    if !figure_methods.is_empty() {
+        let samples: Vec<recovery::FigureSample> = shown
+            .iter()
+            .zip(figure_rewards)
+            .filter_map(|(s, rewards)| {
+                Some(recovery::FigureSample {
+                    source: s.source.display().to_string(),
+                    cost: s.cost.as_deref()?,
+                    cover: s.cover.as_deref()?,
+                    rewards,
+                })
+            })
+            .collect();
+        let grid = shown[0].grid();
+        recovery::recovery_figure(&figure_methods, &samples, grid.rows, grid.cols)?
+            .save_png(&out.join("reward_vs_cost.png"))?;
+    }
     let json = serde_json::json!({
         "data": data.display().to_string(), "split": split, "methods": specs, "config": cfg,
         "code_version": crate::io::code_version(), "git_commit": crate::io::git_commit(), "reports": reports,

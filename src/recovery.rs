@@ -19,6 +19,8 @@
 
 use crate::data::synthetic::cover::Cover;
 use crate::error::{Error, Result};
+use crate::plot::draw_text;
+use crate::viz::{heatmap, Image, Scale};
 use serde::{Deserialize, Serialize};
 
 /// The two recovery scores of one sample; NaN (`null` in JSON) where undefined.
@@ -43,20 +45,12 @@ pub fn reward_recovery(reward: &[f64], cost: &[f32], cover: &[f32], source: &str
             format!("reward has {n} cells but cost has {} and cover {}", cost.len(), cover.len()),
         ));
     }
-    let mut traversable = Vec::with_capacity(n);
-    for k in 0..n {
-        let id = cover[k];
-        let class =
-            (id >= 0.0 && id.fract() == 0.0).then(|| Cover::from_id(id as usize)).flatten().ok_or_else(|| {
-                Error::invalid(format!("{source}: field `cover`"), format!("cell {k} holds {id}, not a class id 0–6"))
-            })?;
-        if !reward[k].is_finite() || !cost[k].is_finite() {
-            return Err(Error::invalid(
-                source,
-                format!("cell {k}: reward {} cost {} (must be finite)", reward[k], cost[k]),
-            ));
-        }
-        traversable.push(!class.is_obstacle());
+    let traversable = traversable(cover, source)?;
+    if let Some(k) = (0..n).find(|&k| !reward[k].is_finite() || !cost[k].is_finite()) {
+        return Err(Error::invalid(
+            source,
+            format!("cell {k}: reward {} cost {} (must be finite)", reward[k], cost[k]),
+        ));
     }
     let free: Vec<usize> = (0..n).filter(|&k| traversable[k]).collect();
     let r: Vec<f64> = free.iter().map(|&k| reward[k]).collect();
@@ -69,6 +63,80 @@ pub fn reward_recovery(reward: &[f64], cost: &[f32], cover: &[f32], source: &str
     let auc =
         if n_pos > 0.0 && n_neg > 0.0 { (rank_sum - n_pos * (n_pos + 1.0) / 2.0) / (n_pos * n_neg) } else { f64::NAN };
     Ok(Recovery { spearman, auc })
+}
+
+/// Whether each cell of a `cover` map (class ids, see [`Cover`]) is traversable.
+fn traversable(cover: &[f32], source: &str) -> Result<Vec<bool>> {
+    cover
+        .iter()
+        .enumerate()
+        .map(|(k, &id)| {
+            let class = (id >= 0.0 && id.fract() == 0.0).then(|| Cover::from_id(id as usize)).flatten();
+            class.map(|c| !c.is_obstacle()).ok_or_else(|| {
+                Error::invalid(format!("{source}: field `cover`"), format!("cell {k} holds {id}, not a class id 0–6"))
+            })
+        })
+        .collect()
+}
+
+/// Colour of obstacle cells in [`recovery_figure`]'s true-cost panels.
+pub const OBSTACLE: [u8; 3] = [150, 30, 30];
+
+/// Pixels per cell in [`recovery_figure`].
+const ZOOM: usize = 2;
+
+/// One test sample of [`recovery_figure`]: its ground truth and each method's learned reward
+/// (row-major, `rows × cols` cells), in the order of the figure's method names.
+pub struct FigureSample<'a> {
+    /// The sample's name, for errors.
+    pub source: String,
+    /// Traversal cost per cell.
+    pub cost: &'a [f32],
+    /// Cover class per cell.
+    pub cover: &'a [f32],
+    /// One reward map per method.
+    pub rewards: Vec<Vec<f64>>,
+}
+
+/// Learned reward beside the true cost map (issue 18): one row per sample; the first panel is
+/// `−cost` over the traversable cells (viridis, bright = cheap) with obstacles in
+/// [`OBSTACLE`], then each method's reward, each panel on its own linear scale (a reward is
+/// identifiable only up to shaping, so only its ordering is comparable to the cost's).
+pub fn recovery_figure(methods: &[String], samples: &[FigureSample], rows: usize, cols: usize) -> Result<Image> {
+    let header = 12;
+    let (pw, ph) = (cols * ZOOM, rows * ZOOM);
+    let gap = 4;
+    let width = (methods.len() + 1) * (pw + gap) + gap;
+    let mut img = Image::new(width, header + samples.len() * (ph + gap) + gap, [255, 255, 255]);
+    let titles = std::iter::once("-cost (true)").chain(methods.iter().map(String::as_str));
+    for (i, title) in titles.enumerate() {
+        draw_text(&mut img, 2, gap + i * (pw + gap), title, [0, 0, 0]);
+    }
+    for (r, s) in samples.iter().enumerate() {
+        let n = rows * cols;
+        if s.cost.len() != n || s.cover.len() != n || s.rewards.len() != methods.len() {
+            return Err(Error::invalid(
+                &s.source,
+                format!("the figure needs {n} cells of cost and cover and one reward map per method"),
+            ));
+        }
+        let free = traversable(s.cover, &s.source)?;
+        let cheap: Vec<f64> = s.cost.iter().map(|&c| -f64::from(c)).collect();
+        let (lo, hi) = (0..n)
+            .filter(|&k| free[k])
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), k| (a.min(cheap[k]), b.max(cheap[k])));
+        let mut truth = heatmap(&cheap, rows, cols, Scale::Fixed(lo, hi));
+        (0..n).filter(|&k| !free[k]).for_each(|k| truth.put(k / cols, k % cols, OBSTACLE));
+        let top = header + gap + r * (ph + gap);
+        img.blit(&truth.upscale(ZOOM), top, gap);
+        for (m, reward) in s.rewards.iter().enumerate() {
+            if reward.len() != n {
+                return Err(Error::invalid(&s.source, format!("reward map {m} has {} cells, not {n}", reward.len())));
+            }
+            img.blit(&heatmap(reward, rows, cols, Scale::Auto).upscale(ZOOM), top, gap + (m + 1) * (pw + gap));
+        }
+    }
+    Ok(img)
 }
 
 /// Ranks 1..n of `v`, ties given their average rank.
@@ -117,6 +185,25 @@ mod tests {
         let cover = vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 2.0, 0.0];
         let cost = vec![0.0, 0.3, 0.5, 2.0, 1000.0, 1000.0, 1000.0, 0.5, 0.0];
         (cover, cost)
+    }
+
+    #[test]
+    fn the_figure_puts_truth_and_reward_side_by_side() {
+        let (cover, cost) = truth();
+        let reward: Vec<f64> = cost.iter().map(|&c| -f64::from(c)).collect();
+        let sample = FigureSample { source: "t".into(), cost: &cost, cover: &cover, rewards: vec![reward] };
+        let img = recovery_figure(&["ours".into()], &[sample], 3, 3).unwrap();
+        let px = |row: usize, col: usize| {
+            let i = (row * img.width + col) * 3;
+            [img.rgb[i], img.rgb[i + 1], img.rgb[i + 2]]
+        };
+        // Truth panel at column 4, rows from 16; cell (r, c) is pixel (16 + 2r, 4 + 2c).
+        assert_eq!(px(16, 4), crate::viz::viridis(1.0), "the cheapest traversable cell is brightest");
+        assert_eq!(px(16 + 2, 4 + 2), OBSTACLE, "cell (1, 1) holds an obstacle");
+        // The reward panel starts one panel (6 px) and a gap (4 px) further right.
+        assert_eq!(px(16, 14), crate::viz::viridis(1.0));
+        let bad = FigureSample { source: "t".into(), cost: &cost, cover: &cover, rewards: vec![] };
+        assert!(recovery_figure(&["ours".into()], &[bad], 3, 3).is_err());
     }
 
     #[test]
