@@ -10,6 +10,7 @@
 
 use kinirl::autograd::conv;
 use kinirl::gemm::{gemm, Trans};
+use kinirl::nn::network::ConvLayer;
 use kinirl::nn::{InitScheme, Network, NetworkConfig};
 use kinirl::Tensor;
 use std::hint::black_box;
@@ -55,8 +56,9 @@ fn main() {
         println!("reference: gemm {n}³ f32, one thread: {peak:.1} GFLOP/s");
 
         let net = Network::new(NetworkConfig::default(), InitScheme::Authors, 0).expect("network");
-        let layers: Vec<_> = net.stage_one.iter().chain(&net.stage_two).collect();
-        let mut rows = Vec::new();
+        let layers: Vec<&ConvLayer> = net.stage_one.iter().chain(&net.stage_two).collect();
+        // Per layer: forward, dX and dW seconds.
+        let mut times = Vec::new();
         for (i, layer) in layers.iter().enumerate() {
             let (w, bias) = (&net.params[2 * i], &net.params[2 * i + 1]);
             let x = filled(&[BATCH, layer.cin, GRID, GRID], i);
@@ -70,41 +72,53 @@ fn main() {
                     black_box(conv::backward(&x, w, Some(bias), &y, &dy, layer.params, need).expect("backward"));
                 })
             };
-            let dx = grad([true, false, false]);
-            let dw = grad([false, true, true]);
-            let macs = (BATCH * GRID * GRID * layer.cin * layer.cout * layer.params.kernel.pow(2)) as f64;
-            rows.push((layer.name.clone(), layer.cin, layer.cout, layer.params, fwd, dx, dw, macs));
+            times.push([fwd, grad([true, false, false]), grad([false, true, true])]);
         }
-        // The training step needs every dX but the first layer's.
-        let total: f64 = rows.iter().enumerate().map(|(i, r)| r.4 + r.6 + if i > 0 { r.5 } else { 0.0 }).sum();
-        // Nominal: the direct sum's multiply-adds, forward once and backward twice (dX and dW).
-        let flops: f64 = rows.iter().enumerate().map(|(i, r)| 2.0 * r.7 * if i > 0 { 3.0 } else { 2.0 }).sum();
+        // The training step needs every pass but the first layer's dX (its input is data).
+        let needed = |i: usize| [true, i > 0, true];
+        let total: f64 = times.iter().enumerate().map(|(i, t)| (0..3).filter(|&p| needed(i)[p]).map(|p| t[p]).sum::<f64>()).sum();
+        // Nominal: the direct sum's multiply-adds, twice for FLOP, once per needed pass.
+        let flops = |l: &ConvLayer| 2.0 * (BATCH * GRID * GRID * l.cin * l.cout * l.params.kernel.pow(2)) as f64;
+        let step_flops: f64 =
+            layers.iter().enumerate().map(|(i, l)| flops(l) * needed(i).iter().filter(|&&n| n).count() as f64).sum();
         println!(
             "network forward + backward (sum of the parts below): {total:.3} s, batch {BATCH}, {GRID}×{GRID}: \
              {:.0} GFLOP/s nominal, {:.2} × the gemm",
-            flops / total / 1e9,
-            flops / total / 1e9 / peak
+            step_flops / total / 1e9,
+            step_flops / total / 1e9 / peak
         );
         println!(
             "| layer | shape | forward s (share) | dX s (share) | dW s (share) | GFLOP/s nominal (÷ gemm) fwd / dX / dW |"
         );
         println!("| --- | --- | --- | --- | --- | --- |");
-        for (i, (name, cin, cout, p, fwd, dx, dw, macs)) in rows.iter().enumerate() {
-            let rate = |t: f64| 2.0 * macs / t / 1e9;
-            let share = |t: f64| 100.0 * t / total;
-            let dx_share = if i > 0 { format!("{:.1}%", share(*dx)) } else { "not needed".into() };
+        for (i, (layer, t)) in layers.iter().zip(&times).enumerate() {
+            let rate = |t: f64| flops(layer) / t / 1e9;
+            let share = |p: usize| {
+                if needed(i)[p] {
+                    format!("{:.1}%", 100.0 * t[p] / total)
+                } else {
+                    "not needed".into()
+                }
+            };
             println!(
-                "| {name} | {cin}→{cout} {k}×{k} d{d} | {fwd:.4} ({:.1}%) | {dx:.4} ({dx_share}) | {dw:.4} ({:.1}%) | {:.0} / {:.0} / {:.0} ({:.2} / {:.2} / {:.2}) |",
-                share(*fwd),
-                share(*dw),
-                rate(*fwd),
-                rate(*dx),
-                rate(*dw),
-                rate(*fwd) / peak,
-                rate(*dx) / peak,
-                rate(*dw) / peak,
-                k = p.kernel,
-                d = p.dilation,
+                "| {} | {}→{} {k}×{k} d{} | {:.4} ({}) | {:.4} ({}) | {:.4} ({}) | {:.0} / {:.0} / {:.0} ({:.2} / {:.2} / {:.2}) |",
+                layer.name,
+                layer.cin,
+                layer.cout,
+                layer.params.dilation,
+                t[0],
+                share(0),
+                t[1],
+                share(1),
+                t[2],
+                share(2),
+                rate(t[0]),
+                rate(t[1]),
+                rate(t[2]),
+                rate(t[0]) / peak,
+                rate(t[1]) / peak,
+                rate(t[2]) / peak,
+                k = layer.params.kernel,
             );
         }
     });

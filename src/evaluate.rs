@@ -51,6 +51,10 @@ pub struct SampleResult {
     pub recovery: Option<Recovery>,
     /// Calibration of the forecast's expected visitation over the future's horizon.
     pub calibration: Calibration,
+    /// The learned reward map, kept for the split's first [`FIGURE_SAMPLES`] samples when they
+    /// have a recovery score (for `reward_vs_cost.png`); not serialised.
+    #[serde(skip)]
+    pub reward: Option<Vec<f64>>,
 }
 
 impl SampleResult {
@@ -85,7 +89,8 @@ pub fn evaluate(
             let item = &chunk[j];
             let future = &item.sample.future.cells;
             let source = item.sample.source.display().to_string();
-            let mut rng = crate::rng::stream(seed, "evaluate-samples", (chunk_index * BATCH + j) as u64);
+            let index = chunk_index * BATCH + j;
+            let mut rng = crate::rng::stream(seed, "evaluate-samples", index as u64);
             let nll = metrics::nll_seq(&forecast.policies, future, &source)?;
             let sampled = metrics::sampled_metrics(&forecast.policies, future, ev.samples, ev.k, &mut rng)?;
             let mean_path = forecast.mean_path.map(|p| metrics::score_paths(&[p], future, 1));
@@ -107,6 +112,7 @@ pub fn evaluate(
                 nll,
                 sampled,
                 mean_path,
+                reward: forecast.reward.filter(|_| index < FIGURE_SAMPLES && recovery.is_some()),
                 recovery,
                 calibration,
             })
@@ -120,8 +126,8 @@ pub fn evaluate(
 /// dataset in `data` and writes `table.md`, `samples.csv` (one line per method and sample),
 /// `results.json`, the reliability plot `reliability.png` and, when the split has ground-truth
 /// cost maps and a method has a reward map, `reward_vs_cost.png` (the learned rewards beside
-/// the true cost for the split's first [`FIGURE_SAMPLES`] such samples) into `out`. Returns
-/// the table.
+/// the true cost for the split's first [`FIGURE_SAMPLES`] samples) into `out`. Returns the
+/// table.
 pub fn evaluate_split(
     data: &Path,
     split: Split,
@@ -144,12 +150,7 @@ pub fn evaluate_split(
             .join(",")
     );
     let mut curves = Vec::new();
-    let shown: Vec<&Sample> = items
-        .iter()
-        .map(|it| &it.sample)
-        .filter(|s| s.cost.is_some() && s.cover.is_some())
-        .take(FIGURE_SAMPLES)
-        .collect();
+    let shown = &items[..items.len().min(FIGURE_SAMPLES)];
     let (mut figure_methods, mut figure_rewards) = (Vec::new(), vec![Vec::new(); shown.len()]);
     let mut progress = Progress::new("evaluate", specs.len() as u64);
     for spec in specs {
@@ -160,7 +161,7 @@ pub fn evaluate_split(
             method = Method::ekf(settings);
             fits.insert(name.clone(), fit);
         }
-        let results = evaluate(&method, items, &ds.norm, cfg, seed)?;
+        let mut results = evaluate(&method, items, &ds.norm, cfg, seed)?;
         for r in &results {
             let (rep, s) = (r.reported(), &r.sampled);
             let c = &r.calibration;
@@ -188,8 +189,8 @@ pub fn evaluate_split(
                 c.final_log_lik
             ));
         }
-        let rewards = method.forecast(&shown, &ds.norm, cfg, |_, f| Ok(f.reward))?;
-        if let Some(rewards) = rewards.into_iter().collect::<Option<Vec<_>>>().filter(|r| !r.is_empty()) {
+        let rewards = results.iter_mut().take(FIGURE_SAMPLES).map(|r| r.reward.take());
+        if let Some(rewards) = rewards.collect::<Option<Vec<_>>>().filter(|r| !r.is_empty()) {
             figure_methods.push(name.clone());
             figure_rewards.iter_mut().zip(rewards).for_each(|(all, r)| all.push(r));
         }
@@ -209,7 +210,8 @@ pub fn evaluate_split(
         let samples: Vec<recovery::FigureSample> = shown
             .iter()
             .zip(figure_rewards)
-            .filter_map(|(s, rewards)| {
+            .filter_map(|(it, rewards)| {
+                let s = &it.sample;
                 Some(recovery::FigureSample {
                     source: s.source.display().to_string(),
                     cost: s.cost.as_deref()?,
@@ -218,7 +220,7 @@ pub fn evaluate_split(
                 })
             })
             .collect();
-        let grid = shown[0].grid();
+        let grid = shown[0].sample.grid();
         recovery::recovery_figure(&figure_methods, &samples, grid.rows, grid.cols)?
             .save_png(&out.join("reward_vs_cost.png"))?;
     }

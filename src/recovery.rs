@@ -112,12 +112,16 @@ pub fn recovery_figure(methods: &[String], samples: &[FigureSample], rows: usize
     for (i, title) in titles.enumerate() {
         draw_text(&mut img, 2, gap + i * (pw + gap), title, [0, 0, 0]);
     }
+    let n = rows * cols;
     for (r, s) in samples.iter().enumerate() {
-        let n = rows * cols;
-        if s.cost.len() != n || s.cover.len() != n || s.rewards.len() != methods.len() {
+        if s.cost.len() != n
+            || s.cover.len() != n
+            || s.rewards.len() != methods.len()
+            || s.rewards.iter().any(|m| m.len() != n)
+        {
             return Err(Error::invalid(
                 &s.source,
-                format!("the figure needs {n} cells of cost and cover and one reward map per method"),
+                format!("the figure needs {n} cells of cost, cover and each method's reward map"),
             ));
         }
         let free = traversable(s.cover, &s.source)?;
@@ -130,9 +134,6 @@ pub fn recovery_figure(methods: &[String], samples: &[FigureSample], rows: usize
         let top = header + gap + r * (ph + gap);
         img.blit(&truth.upscale(ZOOM), top, gap);
         for (m, reward) in s.rewards.iter().enumerate() {
-            if reward.len() != n {
-                return Err(Error::invalid(&s.source, format!("reward map {m} has {} cells, not {n}", reward.len())));
-            }
             img.blit(&heatmap(reward, rows, cols, Scale::Auto).upscale(ZOOM), top, gap + (m + 1) * (pw + gap));
         }
     }
