@@ -540,8 +540,6 @@ pub struct DrivingConfig {
     /// Largest curvature of a clearing arc, 1/m (also bounded by the comfortable lateral
     /// acceleration at the arc speed). Default 0.06.
     pub arc_max_curvature: f64,
-    /// Standard deviation of the slow drift of an arc's curvature, 1/m per 100 m. Default 0.01.
-    pub arc_curvature_drift: f64,
     /// An arc ends where it comes this close to an obstacle or the scene edge, m. Default 2.
     pub arc_clearance_m: f64,
     /// Longest clearing arc, m. Default 120.
@@ -567,7 +565,6 @@ impl Default for DrivingConfig {
             lane_wander_wavelength_m: 30.0,
             clearing_entry_depth_m: 4.0,
             arc_max_curvature: 0.06,
-            arc_curvature_drift: 0.01,
             arc_clearance_m: 2.0,
             arc_max_length_m: 120.0,
         }
@@ -965,7 +962,6 @@ impl GeneratorConfig {
                 && (0.0..1.0).contains(&d.speed_jitter)
                 && d.clearing_entry_depth_m >= 0.0
                 && d.arc_max_curvature > 0.0
-                && d.arc_curvature_drift >= 0.0
                 && d.arc_clearance_m >= 0.0
                 && d.arc_max_length_m > 0.0,
             "driving",

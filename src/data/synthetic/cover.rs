@@ -9,7 +9,7 @@
 //!    traversable ground.
 //! 2. **Clearings.** Discs with a noise-perturbed rim, centred near a trail point so the trail
 //!    passes through or beside them, of bare `Dirt` or `ShortGrass` with a few tall-grass
-//!    patches, and free of obstacles. Drivers cross them on arcs (see `driver`).
+//!    patches, and free of obstacles. Drivers cross them on arcs from trail to trail (see `driver`).
 //! 3. **Vegetation bands.** On the remaining free area a two-octave vegetation noise is
 //!    thresholded at its per-scene quantiles: the highest [`CoverConfig::woodland_fraction`] is
 //!    woodland, the next [`CoverConfig::tall_grass_fraction`] tall grass, the rest short grass.

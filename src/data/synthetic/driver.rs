@@ -1,5 +1,5 @@
 //! Drivers: route choice on the trail graph, path tracking and speed planning on the bicycle
-//! model, and arcs across clearings.
+//! model, and arcs across clearings from trail to trail.
 //!
 //! **Reference path.** A route is a reference path of points 1 m apart, built ahead of the
 //! vehicle as it drives: along a trail's centre line (offset by a slow lateral *wander* of
@@ -44,11 +44,19 @@
 //!
 //! **Clearings.** When the path gets [`DrivingConfig::clearing_entry_depth_m`] inside a
 //! clearing, the driver leaves the trail with probability [`DriverProfile::leave_trail_prob`]
-//! and follows an arc of curvature `κ₀ ~ U(±κ_max)`, drifting slowly
-//! ([`DrivingConfig::arc_curvature_drift`]), with `κ_max` bounded by
-//! [`DrivingConfig::arc_max_curvature`] and the comfortable lateral acceleration. The arc ends
-//! before it comes within [`DrivingConfig::arc_clearance_m`] of an obstacle or the scene edge.
-//! There only the vehicle's own kinematics tell where it goes.
+//! and crosses the clearing to one of its *exits* — a trail point on the clearing's rim where
+//! a trail (this one or another) leaves it, at least [`DrivingConfig::min_branch_length_m`]
+//! long beyond — chosen uniformly among those that one arc of curvature at most `κ_max` reaches
+//! turning by at most [`DrivingConfig::max_turn_deg`] (twice the exit's bearing, the bound on
+//! a junction's branches), `κ_max` bounded by [`DrivingConfig::arc_max_curvature`] and the comfortable lateral
+//! acceleration at the arc speed. The arc is the circle tangent to the heading through the exit
+//! (curvature `2 sin α / d`, α the exit's bearing relative to the heading and d its distance,
+//! re-aimed at every point); at the exit the route continues along the trail, away from the
+//! clearing. Real drivers cross open ground towards where the trails go on; the vehicle's
+//! curvature then tells which exit it is heading for, and the map shows where the exits are.
+//! Without an exit ahead the driver stays on the trail. An arc ends early if it comes within
+//! [`DrivingConfig::arc_clearance_m`] of an obstacle or the scene edge, or after
+//! [`DrivingConfig::arc_max_length_m`].
 //!
 //! A route ends when its path does (scene edge, end of an arc) or after
 //! [`DrivingConfig::route_duration_s`]; the vehicle is not told, so it does not brake for the
@@ -62,7 +70,6 @@ use super::vehicle::{Bicycle, State};
 use super::wrap_angle;
 use crate::rng::ChaCha8Rng;
 use rand::RngExt;
-use rand_distr::StandardNormal;
 
 /// How the vehicle is driving at a path point.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -188,10 +195,27 @@ impl Ground<'_> {
 enum Cursor {
     /// Along `trail` from point `index` in direction `dir`.
     Trail { trail: usize, index: usize, dir: i64 },
-    /// On an arc.
-    Arc { pos: [f64; 2], heading: f64, kappa: f64, kappa_rate: f64, length: f64, kappa_max: f64 },
+    /// On an arc towards `exit`, a trail point where the route continues along `exit.trail`.
+    Arc { pos: [f64; 2], heading: f64, length: f64, kappa_max: f64, exit: Exit },
     /// The path has ended.
     End,
+}
+
+/// Where a trail leaves a clearing: point `index` of `trail` lies inside, the next one in
+/// direction `dir` outside.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Exit {
+    trail: usize,
+    index: usize,
+    dir: i64,
+    pos: [f64; 2],
+}
+
+/// Curvature of the circle tangent to `heading` at `pos` that passes through `target`, 1/m.
+fn pursuit_curvature(pos: [f64; 2], heading: f64, target: [f64; 2]) -> f64 {
+    let d = (target[0] - pos[0]).hypot(target[1] - pos[1]);
+    let alpha = wrap_angle((target[1] - pos[1]).atan2(target[0] - pos[0]) - heading);
+    2.0 * alpha.sin() / d.max(STEP_M)
 }
 
 /// Menger curvature of three points (signed: positive turning towards +y from +x), 1/m.
@@ -371,7 +395,12 @@ impl Planner<'_> {
                 self.consider_clearing(rng, p);
                 true
             }
-            Cursor::Arc { pos, heading, kappa, kappa_rate, length, kappa_max } => {
+            Cursor::Arc { pos, heading, length, kappa_max, exit } => {
+                if (exit.pos[0] - pos[0]).hypot(exit.pos[1] - pos[1]) <= STEP_M {
+                    self.cursor = Cursor::Trail { trail: exit.trail, index: exit.index, dir: exit.dir };
+                    return true;
+                }
+                let kappa = pursuit_curvature(pos, heading, exit.pos).clamp(-kappa_max, kappa_max);
                 let heading = heading + kappa * STEP_M;
                 let p = [pos[0] + STEP_M * heading.cos(), pos[1] + STEP_M * heading.sin()];
                 if length >= self.config.arc_max_length_m || !self.ground.arc_free(p, self.config.arc_clearance_m) {
@@ -379,14 +408,7 @@ impl Planner<'_> {
                     return false;
                 }
                 self.push(p, Mode::Arc);
-                self.cursor = Cursor::Arc {
-                    pos: p,
-                    heading,
-                    kappa: (kappa + kappa_rate * STEP_M).clamp(-kappa_max, kappa_max),
-                    kappa_rate,
-                    length: length + STEP_M,
-                    kappa_max,
-                };
+                self.cursor = Cursor::Arc { pos: p, heading, length: length + STEP_M, kappa_max, exit };
                 true
             }
         }
@@ -428,6 +450,30 @@ impl Planner<'_> {
         });
     }
 
+    /// Every exit of clearing `c` (see [`Exit`]) with at least `min_branch_length_m` of trail
+    /// beyond it.
+    fn exits(&self, c: usize) -> Vec<Exit> {
+        let net = self.ground.net;
+        let mut out = Vec::new();
+        for (trail, t) in net.trails.iter().enumerate() {
+            for (index, &pos) in t.points.iter().enumerate() {
+                if self.ground.clearing_at(pos) != Some(c) {
+                    continue;
+                }
+                for dir in [1i64, -1] {
+                    let next = index as i64 + dir;
+                    let outside = next >= 0
+                        && (next as usize) < t.points.len()
+                        && self.ground.clearing_at(t.points[next as usize]) != Some(c);
+                    if outside && net.remaining_m(trail, index, dir) >= self.config.min_branch_length_m {
+                        out.push(Exit { trail, index, dir, pos });
+                    }
+                }
+            }
+        }
+        out
+    }
+
     fn consider_clearing(&mut self, rng: &mut ChaCha8Rng, p: [f64; 2]) {
         let Some(c) = self.ground.clearing_at(p) else {
             return;
@@ -443,15 +489,20 @@ impl Planner<'_> {
         let heading = (self.raw[n - 1][1] - self.raw[n - 2][1]).atan2(self.raw[n - 1][0] - self.raw[n - 2][0]);
         let v_arc = self.cruise * self.profile.offtrail_speed_factor;
         let kappa_max = self.config.arc_max_curvature.min(self.profile.comfort_lat_accel / (v_arc * v_arc));
-        let z: f64 = rng.sample(StandardNormal);
-        self.cursor = Cursor::Arc {
-            pos: p,
-            heading,
-            kappa: kappa_max * rng.random_range(-1.0..1.0),
-            kappa_rate: z * self.config.arc_curvature_drift / 100.0,
-            length: 0.0,
-            kappa_max,
-        };
+        let max_turn = self.config.max_turn_deg.to_radians();
+        let ahead: Vec<Exit> = self
+            .exits(c)
+            .into_iter()
+            .filter(|e| {
+                let bearing = wrap_angle((e.pos[1] - p[1]).atan2(e.pos[0] - p[0]) - heading);
+                2.0 * bearing.abs() <= max_turn && pursuit_curvature(p, heading, e.pos).abs() <= kappa_max
+            })
+            .collect();
+        if ahead.is_empty() {
+            return;
+        }
+        let exit = ahead[rng.random_range(0..ahead.len())];
+        self.cursor = Cursor::Arc { pos: p, heading, length: 0.0, kappa_max, exit };
     }
 
     /// Brings `smooth` and `kappa` up to date with `raw`.
@@ -625,14 +676,15 @@ mod tests {
     const SIDE: usize = 300;
 
     /// A straight trail along x at y = 100 with a branch leaving at x = 150 towards +y, on
-    /// open grass; optionally one clearing on the trail before the junction.
+    /// open grass; optionally one clearing of radius 40 around (60, 100), on the trail before
+    /// the junction, with a third trail leaving the clearing's centre at 60°.
     fn t_junction(clearing: bool) -> (TrailNetwork, CoverMap) {
         let straight = |n: usize, f: &dyn Fn(f64) -> [f64; 2]| Trail {
             kind: TrailKind::Main,
             points: (0..n).map(|k| f(k as f64)).collect(),
             widths: vec![4.0; n],
         };
-        let net = TrailNetwork {
+        let mut net = TrailNetwork {
             trails: vec![straight(280, &|k| [10.0 + k, 100.0]), straight(180, &|k| [150.0, 100.0 + k])],
             junctions: vec![Junction {
                 pos: [150.0, 100.0],
@@ -641,6 +693,11 @@ mod tests {
             orientations: [0.0, std::f64::consts::FRAC_PI_2],
             on_trail: vec![vec![(140, 0)], vec![(0, 0)]],
         };
+        if clearing {
+            let (c, s) = (60f64.to_radians().cos(), 60f64.to_radians().sin());
+            net.trails.push(straight(150, &|k| [60.0 + k * c, 100.0 + k * s]));
+            net.on_trail.push(Vec::new());
+        }
         let clearings =
             if clearing { vec![Clearing { centre: [60.0, 100.0], radius: 40.0, dirt: false }] } else { Vec::new() };
         let clearing_of = (0..SIDE * SIDE)
@@ -757,5 +814,37 @@ mod tests {
             assert!(spread < 0.5 * kmax + 0.01, "curvature varies by {spread}");
         }
         assert!(arcs >= 10, "only {arcs} routes left the trail");
+    }
+
+    #[test]
+    fn clearing_crossings_end_on_an_exit_and_continue_along_its_trail() {
+        let mut p = profile("steady");
+        p.leave_trail_prob = 1.0;
+        let (net, _) = t_junction(true);
+        let inside = |q: [f64; 2]| (q[0] - 60.0).hypot(q[1] - 100.0) < 40.0;
+        // The exits ahead of a vehicle entering along trail 0: where trail 0 and trail 2 leave.
+        let exits = [[100.0, 100.0], [60.0 + 40.0 * 0.5, 100.0 + 40.0 * 0.75f64.sqrt()]];
+        let mut taken = [0; 2];
+        for r in drive_many(&p, 40, true, 0) {
+            let last_arc = r.path.iter().rposition(|q| q.mode == Mode::Arc).expect("every route leaves the trail");
+            let first_arc = r.path.iter().position(|q| q.mode == Mode::Arc).unwrap();
+            assert!(r.path[first_arc..=last_arc].iter().all(|q| q.mode == Mode::Arc), "one crossing per clearing");
+            let end = r.path[last_arc].pos;
+            let k = (0..2).min_by(|&a, &b| {
+                let d = |e: [f64; 2]| (e[0] - end[0]).hypot(e[1] - end[1]);
+                d(exits[a]).total_cmp(&d(exits[b]))
+            });
+            let k = k.unwrap();
+            let gap = (exits[k][0] - end[0]).hypot(exits[k][1] - end[1]);
+            assert!(gap < 2.5, "the crossing ends {gap} m from the nearest exit");
+            taken[k] += 1;
+            // After the exit the route follows that exit's trail out of the clearing.
+            let after = &r.path[last_arc + 1..];
+            assert!(after.len() > 20 && after.iter().all(|q| q.mode == Mode::Trail));
+            let far = after[20].pos;
+            let on = |t: &Trail| t.points.iter().any(|q| (q[0] - far[0]).hypot(q[1] - far[1]) < 2.5);
+            assert!(!inside(far) && on(&net.trails[if k == 0 { 0 } else { 2 }]), "{far:?} after exit {k}");
+        }
+        assert!(taken.iter().all(|&n| n >= 5), "exits taken {taken:?}");
     }
 }

@@ -26,8 +26,9 @@
 //!
 //! The phenomena the paper relies on follow from mechanisms, not labels: slow drivers turn at
 //! junctions and fast ones keep straight because braking for a sharp branch costs a fast
-//! driver time and may be infeasible within the sight distance (see [`driver`]); in clearings
-//! only the vehicle's kinematics tell where it goes; trails run in a few dominant directions
+//! driver time and may be infeasible within the sight distance (see [`driver`]); a driver
+//! crossing a clearing heads for one of its trail exits on an arc, so the curvature tells which
+//! one and the map where they are; trails run in a few dominant directions
 //! per site, so headings are far from uniform; most six-second stretches of trail are nearly
 //! straight, so trajectory types are imbalanced.
 //!
