@@ -17,7 +17,7 @@ fn dataset() -> &'static (PathBuf, Dataset) {
     DATA.get_or_init(|| {
         let dir = std::env::temp_dir().join(format!("kinirl-training-test-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        generate(&dir, &GeneratorConfig { samples: 200, ..GeneratorConfig::default() }, 5, &|_, _| {}).unwrap();
+        generate(&dir, &GeneratorConfig { samples: 400, ..GeneratorConfig::default() }, 5, &|_, _| {}).unwrap();
         let data = Dataset::load(&dir, PathPolicy::Error).unwrap();
         (dir, data)
     })
@@ -44,7 +44,8 @@ fn validation_nll_falls_below_the_uniform_policy() {
         val.iter().map(|i| kinirl::evaluate::uniform_nll(i.sample.future.cells.len())).sum::<f64>() / val.len() as f64;
     eprintln!("validation NLL {before:.3} → {:.3}; uniform {uniform:.3}", summary.best_val_nll);
     // 100 steps at batch 8 learn the kinematics and little of the terrain yet: measured
-    // 1.502 → 1.310 against the uniform policy's 1.341 on this set.
+    // 1.471 → 0.917 against the uniform policy's 1.332 on this set. (With 200 samples the
+    // validation split was one or two scenes, and its NLL wandered above 1.5.)
     assert!(summary.best_val_nll < uniform - 0.02, "{} vs uniform {uniform}", summary.best_val_nll);
     assert!(summary.best_val_nll < before - 0.1, "{} vs {before} before training", summary.best_val_nll);
     // The log has one line per step and the checkpoints exist.
