@@ -203,7 +203,7 @@ enum Cursor {
 
 /// Where a trail leaves a clearing: point `index` of `trail` lies inside, the next one in
 /// direction `dir` outside.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug)]
 struct Exit {
     trail: usize,
     index: usize,
@@ -211,11 +211,16 @@ struct Exit {
     pos: [f64; 2],
 }
 
-/// Curvature of the circle tangent to `heading` at `pos` that passes through `target`, 1/m.
+/// Bearing of `target` seen from `pos` relative to `heading`, rad in (−π, π].
+fn bearing(pos: [f64; 2], heading: f64, target: [f64; 2]) -> f64 {
+    wrap_angle((target[1] - pos[1]).atan2(target[0] - pos[0]) - heading)
+}
+
+/// Curvature of the circle tangent to `heading` at `pos` that passes through `target`, 1/m:
+/// pure pursuit's `2 sin α / d`.
 fn pursuit_curvature(pos: [f64; 2], heading: f64, target: [f64; 2]) -> f64 {
     let d = (target[0] - pos[0]).hypot(target[1] - pos[1]);
-    let alpha = wrap_angle((target[1] - pos[1]).atan2(target[0] - pos[0]) - heading);
-    2.0 * alpha.sin() / d.max(STEP_M)
+    2.0 * bearing(pos, heading, target).sin() / d.max(STEP_M)
 }
 
 /// Menger curvature of three points (signed: positive turning towards +y from +x), 1/m.
@@ -494,8 +499,8 @@ impl Planner<'_> {
             .exits(c)
             .into_iter()
             .filter(|e| {
-                let bearing = wrap_angle((e.pos[1] - p[1]).atan2(e.pos[0] - p[0]) - heading);
-                2.0 * bearing.abs() <= max_turn && pursuit_curvature(p, heading, e.pos).abs() <= kappa_max
+                2.0 * bearing(p, heading, e.pos).abs() <= max_turn
+                    && pursuit_curvature(p, heading, e.pos).abs() <= kappa_max
             })
             .collect();
         if ahead.is_empty() {
@@ -615,7 +620,7 @@ fn drive_towards(
     v_target: f64,
     config: &DrivingConfig,
 ) {
-    let alpha = wrap_angle((target[1] - state.y).atan2(target[0] - state.x) - state.theta);
+    let alpha = bearing([state.x, state.y], state.theta, target);
     let kappa = 2.0 * alpha.sin() / lookahead;
     let steer = (bicycle.wheelbase * kappa).atan();
     let accel = (v_target - state.v) / config.speed_time_constant_s;
@@ -830,12 +835,9 @@ mod tests {
             let first_arc = r.path.iter().position(|q| q.mode == Mode::Arc).unwrap();
             assert!(r.path[first_arc..=last_arc].iter().all(|q| q.mode == Mode::Arc), "one crossing per clearing");
             let end = r.path[last_arc].pos;
-            let k = (0..2).min_by(|&a, &b| {
-                let d = |e: [f64; 2]| (e[0] - end[0]).hypot(e[1] - end[1]);
-                d(exits[a]).total_cmp(&d(exits[b]))
-            });
-            let k = k.unwrap();
-            let gap = (exits[k][0] - end[0]).hypot(exits[k][1] - end[1]);
+            let dist = |e: [f64; 2]| (e[0] - end[0]).hypot(e[1] - end[1]);
+            let k = if dist(exits[0]) <= dist(exits[1]) { 0 } else { 1 };
+            let gap = dist(exits[k]);
             assert!(gap < 2.5, "the crossing ends {gap} m from the nearest exit");
             taken[k] += 1;
             // After the exit the route follows that exit's trail out of the clearing.
