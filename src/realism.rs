@@ -32,6 +32,22 @@ pub struct Variant {
     pub minus_full: MeanCi,
 }
 
+/// One situation's scores: NLL with every channel, with kinematics alone, and their paired
+/// difference over its samples.
+#[derive(Clone, Debug, Serialize)]
+pub struct Situation {
+    /// The situation (trail, junction, clearing).
+    pub name: String,
+    /// Its samples.
+    pub samples: usize,
+    /// With every channel.
+    pub full: MeanCi,
+    /// Channels 0–4 replaced by the authors' constants.
+    pub kinematics_alone: MeanCi,
+    /// Paired difference `kinematics alone − full` (positive: the environment helped).
+    pub minus_full: MeanCi,
+}
+
 /// The realism report.
 #[derive(Clone, Debug, Serialize)]
 pub struct Realism {
@@ -43,8 +59,8 @@ pub struct Realism {
     pub full: MeanCi,
     /// Channels 0–4 replaced by the authors' constants, then each alone.
     pub variants: Vec<Variant>,
-    /// By situation (where known): NLL with every channel and with kinematics alone.
-    pub by_situation: Vec<(String, MeanCi, MeanCi)>,
+    /// By situation (where known).
+    pub by_situation: Vec<Situation>,
     /// Per sample: its id, NLL with every channel and with kinematics alone.
     pub per_sample: Vec<(String, f64, f64)>,
 }
@@ -106,8 +122,14 @@ pub fn realism(method: &Method, items: &[Item], norm: &Normalisation, cfg: &RunC
     for label in labels {
         let idx: Vec<usize> =
             (0..items.len()).filter(|&i| items[i].info.situation.map(|s| s.name()) == Some(label)).collect();
-        let pick = |v: &[f64]| mean_ci(&idx.iter().map(|&i| v[i]).collect::<Vec<_>>());
-        by_situation.push((label.to_string(), pick(&full), pick(&kinematics_alone)));
+        let pick = |f: &dyn Fn(usize) -> f64| mean_ci(&idx.iter().map(|&i| f(i)).collect::<Vec<_>>());
+        by_situation.push(Situation {
+            name: label.to_string(),
+            samples: idx.len(),
+            full: pick(&|i| full[i]),
+            kinematics_alone: pick(&|i| kinematics_alone[i]),
+            minus_full: pick(&|i| kinematics_alone[i] - full[i]),
+        });
     }
     let per_sample =
         items.iter().zip(full.iter().zip(&kinematics_alone)).map(|(it, (&f, &k))| (it.info.id.clone(), f, k)).collect();
@@ -129,8 +151,16 @@ impl fmt::Display for Realism {
         for v in &self.variants {
             write!(f, "\n  {:<32} NLL {}   minus full {}", v.name, d(&v.nll), d(&v.minus_full))?;
         }
-        for (label, full, kin) in &self.by_situation {
-            write!(f, "\n  {label:<12} with every channel {}   kinematics alone {}", d(full), d(kin))?;
+        for s in &self.by_situation {
+            write!(
+                f,
+                "\n  {:<8} ({:>3} samples) with every channel {}   kinematics alone {}   minus full {}",
+                s.name,
+                s.samples,
+                d(&s.full),
+                d(&s.kinematics_alone),
+                d(&s.minus_full)
+            )?;
         }
         Ok(())
     }
