@@ -130,9 +130,13 @@ fn sample_files_follow_the_authors_layout() {
     assert!(height.iter().all(|&h| (250.0..500.0).contains(&h)), "absolute elevations");
     let cover = mat.get_shaped("cover", &[80, 80]).unwrap().to_f32_vec();
     let cost = mat.get_shaped("cost", &[80, 80]).unwrap().to_f32_vec();
+    // Each cell costs its class's cost, or on a worn track across a clearing a cost between
+    // its class's and the trail's.
+    let trail = m.classes[0].cost as f32;
     for (c, k) in cover.iter().zip(&cost) {
         let class = &m.classes[*c as usize];
-        assert_eq!(*k as f64, class.cost as f32 as f64);
+        let own = class.cost as f32;
+        assert!(*k == own || (trail.min(own) <= *k && *k <= trail.max(own)), "cost {k} of a {} cell", class.name);
         assert_eq!(class.obstacle, *k >= 1000.0);
     }
     let norm = MatFile::read(&dir.join("data_mean_std.mat")).unwrap();

@@ -248,6 +248,12 @@ pub struct CoverConfig {
     /// Fraction of a clearing's cells that are tall grass (noise-thresholded patches,
     /// traversable). Default 0.15.
     pub clearing_tall_grass_fraction: f64,
+    /// Width of a worn track across a clearing (see `crossings`), m: about a vehicle's. Default
+    /// 2.5.
+    pub worn_track_width_m: f64,
+    /// Wear at a worn track's centre line, drawn per track (0: none, 1: the trail's surface).
+    /// Default [0.3, 0.7].
+    pub worn_track_wear: Span,
     /// Fraction of a scene's free area (outside trails, shoulders and clearings) that is
     /// woodland, drawn per scene (with the real training set's height-variance mean of 1.08 m²
     /// as the check). Default [0.5, 0.7].
@@ -310,6 +316,8 @@ impl Default for CoverConfig {
             clearing_rim_wavelength_m: 12.0,
             clearing_dirt_prob: 0.4,
             clearing_tall_grass_fraction: 0.15,
+            worn_track_width_m: 2.5,
+            worn_track_wear: [0.3, 0.7],
             woodland_fraction: [0.5, 0.7],
             tall_grass_fraction: [0.15, 0.3],
             vegetation_wavelength_m: [70.0, 18.0],
@@ -839,6 +847,11 @@ impl GeneratorConfig {
                 && c.woodland_fraction[1] + c.tall_grass_fraction[1] <= 1.0,
             "cover.woodland_fraction/tall_grass_fraction",
             "fractions in [0, 1] whose maxima sum to at most 1",
+        )?;
+        check(
+            span_ok(c.worn_track_wear, 0.0, 1.0) && (0.0..=20.0).contains(&c.worn_track_width_m),
+            "cover.worn_track_wear/worn_track_width_m",
+            "wear in [0, 1], width in [0, 20] m",
         )?;
         check(
             [

@@ -119,6 +119,9 @@ pub struct CoverMap {
     /// Per cell, the distance from the cell centre to the nearest trail edge, m (negative on
     /// the trail; capped at the shoulder and edge band plus one metre).
     pub trail_edge_m: Vec<f64>,
+    /// Per cell, how worn the ground is by earlier crossings of a clearing (0–1; see
+    /// `crossings`).
+    pub wear: Vec<f64>,
 }
 
 /// Distance from `p` to segment `a b`.
@@ -353,12 +356,38 @@ impl CoverMap {
                 }
             }
         }
-        CoverMap { side, class, height, clearings, clearing_of, trail_edge_m }
+        CoverMap { side, class, height, clearings, clearing_of, trail_edge_m, wear: vec![0.0; n] }
     }
 
-    /// The cost map: each class's configured cost.
+    /// The cost map: each class's configured cost, on worn tracks moved towards the trail's
+    /// by the wear.
     pub fn cost(&self, classes: &ClassTable) -> Vec<f64> {
-        self.class.iter().map(|c| c.params(classes).cost).collect()
+        let trail = Cover::Trail.params(classes).cost;
+        self.class.iter().zip(&self.wear).map(|(c, w)| c.params(classes).cost * (1.0 - w) + trail * w).collect()
+    }
+
+    /// The clearing containing `p` (m), if any.
+    pub fn clearing_at(&self, p: [f64; 2]) -> Option<usize> {
+        let (i, j) = (p[0].floor(), p[1].floor());
+        if i < 0.0 || j < 0.0 || i as usize >= self.side || j as usize >= self.side {
+            return None;
+        }
+        self.clearing_of[i as usize * self.side + j as usize].map(usize::from)
+    }
+
+    /// How deep `p` lies inside clearing `c` (negative outside), m.
+    pub fn clearing_depth(&self, c: usize, p: [f64; 2]) -> f64 {
+        let cl = &self.clearings[c];
+        cl.radius - (p[0] - cl.centre[0]).hypot(p[1] - cl.centre[1])
+    }
+
+    /// Wears the ground down along the tracks `wear` (0–1 per cell, see `crossings`): the
+    /// cover's height shrinks by that share.
+    pub fn wear_down(&mut self, wear: Vec<f64>) {
+        for (h, w) in self.height.iter_mut().zip(&wear) {
+            *h *= 1.0 - w;
+        }
+        self.wear = wear;
     }
 
     /// Cells within `radius` m of an obstacle cell (including obstacles), row-major.

@@ -42,21 +42,18 @@
 //! feasible). A branch *turns* when its heading differs from the incoming one by at least
 //! [`DrivingConfig::turn_threshold_deg`].
 //!
-//! **Clearings.** When the path gets [`DrivingConfig::clearing_entry_depth_m`] inside a
-//! clearing, the driver leaves the trail with probability [`DriverProfile::leave_trail_prob`]
-//! and crosses the clearing to one of its *exits* — a trail point on the clearing's rim where
-//! a trail (this one or another) leaves it, at least [`DrivingConfig::min_branch_length_m`]
-//! long beyond — chosen uniformly among those that one arc of curvature at most `κ_max` reaches
-//! turning by at most [`DrivingConfig::max_turn_deg`] (twice the exit's bearing, the bound on
-//! a junction's branches), `κ_max` bounded by [`DrivingConfig::arc_max_curvature`] and the comfortable lateral
-//! acceleration at the arc speed. The arc is the circle tangent to the heading through the exit
-//! (curvature `2 sin α / d`, α the exit's bearing relative to the heading and d its distance,
-//! re-aimed at every point); at the exit the route continues along the trail, away from the
-//! clearing. Real drivers cross open ground towards where the trails go on; the vehicle's
-//! curvature then tells which exit it is heading for, and the map shows where the exits are.
-//! Without an exit ahead the driver stays on the trail. An arc ends early if it comes within
-//! [`DrivingConfig::arc_clearance_m`] of an obstacle or the scene edge, or after
-//! [`DrivingConfig::arc_max_length_m`].
+//! **Clearings.** At a clearing's *entry* — the first trail point
+//! [`DrivingConfig::clearing_entry_depth_m`] inside it — the driver leaves the trail with
+//! probability [`DriverProfile::leave_trail_prob`] and crosses the clearing on one of the
+//! entry's *tracks* (see `crossings`): an arc, the circle tangent to the trail through one of
+//! the clearing's exits, where a trail (this one or another) leaves it with at least
+//! [`DrivingConfig::min_branch_length_m`] beyond. The track is chosen uniformly among those
+//! whose curvature is at most `κ_max`, [`DrivingConfig::arc_max_curvature`] bounded by the
+//! comfortable lateral acceleration at the arc speed; at the exit the route continues along the
+//! trail, away from the clearing. Real drivers cross open ground towards where the trails go on,
+//! on the tracks earlier traffic wore: the vehicle's curvature tells which exit it is heading
+//! for, the map where the exits and tracks are. Without a track the driver stays on the trail.
+//! A track cut short by an obstacle or the scene edge ends the route there.
 //!
 //! A route ends when its path does (scene edge, end of an arc) or after
 //! [`DrivingConfig::route_duration_s`]; the vehicle is not told, so it does not brake for the
@@ -64,6 +61,7 @@
 
 use super::config::{DriverProfile, DrivingConfig};
 use super::cover::CoverMap;
+use super::crossings::{bearing, Track};
 use super::noise::Noise1;
 use super::trails::{TrailNetwork, STEP_M};
 use super::vehicle::{Bicycle, State};
@@ -161,33 +159,8 @@ pub struct Ground<'a> {
     pub net: &'a TrailNetwork,
     /// The cover (clearings).
     pub cover: &'a CoverMap,
-    /// Cells too close to an obstacle for an arc.
-    pub arc_blocked: &'a [bool],
-}
-
-impl Ground<'_> {
-    fn arc_free(&self, p: [f64; 2], clearance: f64) -> bool {
-        let side = self.cover.side as f64;
-        if p[0] < clearance || p[1] < clearance || p[0] >= side - clearance || p[1] >= side - clearance {
-            return false;
-        }
-        !self.arc_blocked[p[0] as usize * self.cover.side + p[1] as usize]
-    }
-
-    /// How deep `p` lies inside clearing `c` (negative outside), m.
-    fn clearing_depth(&self, c: usize, p: [f64; 2]) -> f64 {
-        let cl = &self.cover.clearings[c];
-        cl.radius - (p[0] - cl.centre[0]).hypot(p[1] - cl.centre[1])
-    }
-
-    fn clearing_at(&self, p: [f64; 2]) -> Option<usize> {
-        let side = self.cover.side;
-        let (i, j) = (p[0].floor(), p[1].floor());
-        if i < 0.0 || j < 0.0 || i as usize >= side || j as usize >= side {
-            return None;
-        }
-        self.cover.clearing_of[i as usize * side + j as usize].map(usize::from)
-    }
+    /// The tracks across clearings.
+    pub tracks: &'a [Track],
 }
 
 /// Where the path is being extended.
@@ -195,32 +168,10 @@ impl Ground<'_> {
 enum Cursor {
     /// Along `trail` from point `index` in direction `dir`.
     Trail { trail: usize, index: usize, dir: i64 },
-    /// On an arc towards `exit`, a trail point where the route continues along `exit.trail`.
-    Arc { pos: [f64; 2], heading: f64, length: f64, kappa_max: f64, exit: Exit },
+    /// On `track` across a clearing, at its point `at`.
+    Arc { track: usize, at: usize },
     /// The path has ended.
     End,
-}
-
-/// Where a trail leaves a clearing: point `index` of `trail` lies inside, the next one in
-/// direction `dir` outside.
-#[derive(Clone, Copy, Debug)]
-struct Exit {
-    trail: usize,
-    index: usize,
-    dir: i64,
-    pos: [f64; 2],
-}
-
-/// Bearing of `target` seen from `pos` relative to `heading`, rad in (−π, π].
-fn bearing(pos: [f64; 2], heading: f64, target: [f64; 2]) -> f64 {
-    wrap_angle((target[1] - pos[1]).atan2(target[0] - pos[0]) - heading)
-}
-
-/// Curvature of the circle tangent to `heading` at `pos` that passes through `target`, 1/m:
-/// pure pursuit's `2 sin α / d`.
-fn pursuit_curvature(pos: [f64; 2], heading: f64, target: [f64; 2]) -> f64 {
-    let d = (target[0] - pos[0]).hypot(target[1] - pos[1]);
-    2.0 * bearing(pos, heading, target).sin() / d.max(STEP_M)
 }
 
 /// Menger curvature of three points (signed: positive turning towards +y from +x), 1/m.
@@ -397,24 +348,27 @@ impl Planner<'_> {
                 let p = self.trail_point(trail, next, dir);
                 self.push(p, Mode::Trail);
                 self.cursor = Cursor::Trail { trail, index: next, dir };
-                self.consider_clearing(rng, p);
+                self.consider_clearing(rng, trail, next, dir);
                 true
             }
-            Cursor::Arc { pos, heading, length, kappa_max, exit } => {
-                if (exit.pos[0] - pos[0]).hypot(exit.pos[1] - pos[1]) <= STEP_M {
-                    self.cursor = Cursor::Trail { trail: exit.trail, index: exit.index, dir: exit.dir };
-                    return true;
+            Cursor::Arc { track, at } => {
+                let tr = &self.ground.tracks[track];
+                match tr.points.get(at) {
+                    Some(&p) => {
+                        self.push(p, Mode::Arc);
+                        self.cursor = Cursor::Arc { track, at: at + 1 };
+                        true
+                    }
+                    None if tr.reaches_exit => {
+                        let e = tr.exit;
+                        self.cursor = Cursor::Trail { trail: e.trail, index: e.index, dir: e.dir };
+                        true
+                    }
+                    None => {
+                        self.cursor = Cursor::End;
+                        false
+                    }
                 }
-                let kappa = pursuit_curvature(pos, heading, exit.pos).clamp(-kappa_max, kappa_max);
-                let heading = heading + kappa * STEP_M;
-                let p = [pos[0] + STEP_M * heading.cos(), pos[1] + STEP_M * heading.sin()];
-                if length >= self.config.arc_max_length_m || !self.ground.arc_free(p, self.config.arc_clearance_m) {
-                    self.cursor = Cursor::End;
-                    return false;
-                }
-                self.push(p, Mode::Arc);
-                self.cursor = Cursor::Arc { pos: p, heading, length: length + STEP_M, kappa_max, exit };
-                true
             }
         }
     }
@@ -455,59 +409,33 @@ impl Planner<'_> {
         });
     }
 
-    /// Every exit of clearing `c` (see [`Exit`]) with at least `min_branch_length_m` of trail
-    /// beyond it.
-    fn exits(&self, c: usize) -> Vec<Exit> {
-        let net = self.ground.net;
-        let mut out = Vec::new();
-        for (trail, t) in net.trails.iter().enumerate() {
-            for (index, &pos) in t.points.iter().enumerate() {
-                if self.ground.clearing_at(pos) != Some(c) {
-                    continue;
-                }
-                for dir in [1i64, -1] {
-                    let next = index as i64 + dir;
-                    let outside = next >= 0
-                        && (next as usize) < t.points.len()
-                        && self.ground.clearing_at(t.points[next as usize]) != Some(c);
-                    if outside && net.remaining_m(trail, index, dir) >= self.config.min_branch_length_m {
-                        out.push(Exit { trail, index, dir, pos });
-                    }
-                }
-            }
-        }
-        out
-    }
-
-    fn consider_clearing(&mut self, rng: &mut ChaCha8Rng, p: [f64; 2]) {
-        let Some(c) = self.ground.clearing_at(p) else {
+    /// At trail point `index` of `trail`, driven in direction `dir`: if it is a clearing's
+    /// entry (see `crossings`) and the clearing is new to this route, the driver leaves the
+    /// trail with probability [`DriverProfile::leave_trail_prob`] on one of the entry's tracks
+    /// within its comfortable curvature, chosen uniformly.
+    fn consider_clearing(&mut self, rng: &mut ChaCha8Rng, trail: usize, index: usize, dir: i64) {
+        let here = |t: &Track| t.trail == trail && t.entry == index && t.dir == dir;
+        let Some(first) = self.ground.tracks.iter().position(here) else {
             return;
         };
-        if self.clearings_seen.contains(&c) || self.ground.clearing_depth(c, p) < self.config.clearing_entry_depth_m {
+        let c = self.ground.tracks[first].clearing;
+        if self.clearings_seen.contains(&c) {
             return;
         }
         self.clearings_seen.push(c);
         if !rng.random_bool(self.profile.leave_trail_prob) {
             return;
         }
-        let n = self.raw.len();
-        let heading = (self.raw[n - 1][1] - self.raw[n - 2][1]).atan2(self.raw[n - 1][0] - self.raw[n - 2][0]);
         let v_arc = self.cruise * self.profile.offtrail_speed_factor;
         let kappa_max = self.config.arc_max_curvature.min(self.profile.comfort_lat_accel / (v_arc * v_arc));
-        let max_turn = self.config.max_turn_deg.to_radians();
-        let ahead: Vec<Exit> = self
-            .exits(c)
-            .into_iter()
-            .filter(|e| {
-                2.0 * bearing(p, heading, e.pos).abs() <= max_turn
-                    && pursuit_curvature(p, heading, e.pos).abs() <= kappa_max
-            })
+        let ahead: Vec<usize> = (first..self.ground.tracks.len())
+            .take_while(|&k| here(&self.ground.tracks[k]))
+            .filter(|&k| self.ground.tracks[k].curvature <= kappa_max)
             .collect();
         if ahead.is_empty() {
             return;
         }
-        let exit = ahead[rng.random_range(0..ahead.len())];
-        self.cursor = Cursor::Arc { pos: p, heading, length: 0.0, kappa_max, exit };
+        self.cursor = Cursor::Arc { track: ahead[rng.random_range(0..ahead.len())], at: 0 };
     }
 
     /// Brings `smooth` and `kappa` up to date with `raw`.
@@ -652,6 +580,7 @@ mod tests {
     use super::*;
     use crate::data::synthetic::config::{GeneratorConfig, VehicleConfig};
     use crate::data::synthetic::cover::{Clearing, Cover, CoverMap};
+    use crate::data::synthetic::crossings;
     use crate::data::synthetic::trails::{Junction, Member, Trail, TrailKind};
     use crate::rng::stream;
 
@@ -721,6 +650,7 @@ mod tests {
             clearings,
             clearing_of,
             trail_edge_m: vec![10.0; SIDE * SIDE],
+            wear: vec![0.0; SIDE * SIDE],
         };
         (net, cover)
     }
@@ -731,7 +661,8 @@ mod tests {
         let c = GeneratorConfig::default();
         let (net, cover) = t_junction(clearing);
         let blocked = vec![false; SIDE * SIDE];
-        let ground = Ground { net: &net, cover: &cover, arc_blocked: &blocked };
+        let tracks = crossings::tracks(&mut stream(1, "test-tracks", 0), &net, &cover, &blocked, &c.driving, &c.cover);
+        let ground = Ground { net: &net, cover: &cover, tracks: &tracks };
         let bicycle = Bicycle::new(&c.vehicle);
         let profiles = vec![p.clone()];
         let start = Start { trail: 0, index, dir: 1 };

@@ -15,6 +15,7 @@
 //! | [`terrain`] | absolute elevation with multi-scale relief |
 //! | [`trails`] | curved trails with T and X junctions and forks, in dominant orientations |
 //! | [`cover`] | clearings, woodland, grass, trees, bushes, rocks; the cost map |
+//! | [`crossings`] | clearing exits, the arcs to them, and the worn tracks along those arcs |
 //! | [`sensor`] | the five point-cloud channels, with lighting and noise |
 //! | [`vehicle`] | the kinematic bicycle model with speed-dependent limits |
 //! | [`driver`] | route choice, pure pursuit, speed planning, clearing arcs |
@@ -28,7 +29,8 @@
 //! junctions and fast ones keep straight because braking for a sharp branch costs a fast
 //! driver time and may be infeasible within the sight distance (see [`driver`]); a driver
 //! crossing a clearing heads for one of its trail exits on an arc, so the curvature tells which
-//! one and the map where they are; trails run in a few dominant directions
+//! one and the map where they are, and earlier crossings have worn faint tracks along those
+//! arcs; trails run in a few dominant directions
 //! per site, so headings are far from uniform; most six-second stretches of trail are nearly
 //! straight, so trajectory types are imbalanced.
 //!
@@ -44,6 +46,7 @@
 
 pub mod config;
 pub mod cover;
+pub mod crossings;
 pub mod dataset;
 pub mod driver;
 pub mod noise;

@@ -25,6 +25,7 @@
 
 use super::config::{GeneratorConfig, SamplingConfig};
 use super::cover::CoverMap;
+use super::crossings;
 use super::driver::{self, Ground, Mode, Route, Start};
 use super::raster::{self, Cut, Visit};
 use super::sensor::FeatureMap;
@@ -84,8 +85,8 @@ pub struct World {
     pub features: FeatureMap,
     /// Cost per cell.
     pub cost: Vec<f64>,
-    /// Cells an arc must avoid.
-    pub arc_blocked: Vec<bool>,
+    /// The tracks across clearings.
+    pub tracks: Vec<crossings::Track>,
 }
 
 /// A scene with its routes and samples.
@@ -113,12 +114,21 @@ impl World {
         let terrain = Terrain::generate(&mut stream(seed, "terrain", s), side, &config.terrain);
         let net =
             TrailNetwork::generate(&mut stream(seed, "trails", s), side as f64, site_orientation(seed), &config.trails);
-        let cover = CoverMap::generate(&mut stream(seed, "cover", s), side, &net, &config.cover, &config.classes);
+        let mut cover = CoverMap::generate(&mut stream(seed, "cover", s), side, &net, &config.cover, &config.classes);
+        let arc_blocked = cover.near_obstacle(config.driving.arc_clearance_m);
+        let tracks = crossings::tracks(
+            &mut stream(seed, "tracks", s),
+            &net,
+            &cover,
+            &arc_blocked,
+            &config.driving,
+            &config.cover,
+        );
+        cover.wear_down(crossings::wear(&cover, &tracks, &config.cover));
         let features =
             FeatureMap::measure(&mut stream(seed, "sensor", s), &terrain, &cover, &config.classes, &config.sensor);
         let cost = cover.cost(&config.classes);
-        let arc_blocked = cover.near_obstacle(config.driving.arc_clearance_m);
-        World { side, terrain, net, cover, features, cost, arc_blocked }
+        World { side, terrain, net, cover, features, cost, tracks }
     }
 
     /// Whether a scene cell is inside the scene and not an obstacle.
@@ -193,7 +203,7 @@ pub fn run(config: &GeneratorConfig, seed: u64, scene: usize) -> Result<SceneRun
     let world = World::generate(config, seed, scene);
     let quota = config.scene_quota(scene);
     let bicycle = Bicycle::new(&config.vehicle);
-    let ground = Ground { net: &world.net, cover: &world.cover, arc_blocked: &world.arc_blocked };
+    let ground = Ground { net: &world.net, cover: &world.cover, tracks: &world.tracks };
     let m = &config.sampling;
     let g = config.grid;
     let half = (g / 2) as i64;
@@ -383,12 +393,44 @@ mod tests {
             assert!(s.t0_unix >= s.cut.future[0].t && s.cut.future[0].t > config.scene.time_base_unix);
             assert!((0.0..360.0).contains(&s.heading_deg));
             assert_eq!(s.feat.len(), 5 * (g * g) as usize);
-            // The cost map follows the cover map.
+            // The cost map follows the cover map (worn tracks lie between their class's cost
+            // and the trail's).
+            let trail = Cover::Trail.params(&config.classes).cost as f32;
             for (&cl, &cost) in s.cover.iter().zip(&s.cost) {
-                let class = Cover::from_id(cl as usize).unwrap();
-                assert_eq!(cost as f64, class.params(&config.classes).cost as f32 as f64);
+                let own = Cover::from_id(cl as usize).unwrap().params(&config.classes).cost as f32;
+                assert!(cost == own || (trail.min(own) <= cost && cost <= trail.max(own)), "{cost} vs {own}");
             }
         }
         assert!(run.routes.len() >= run.samples.len().div_ceil(config.sampling.max_samples_per_route));
+    }
+
+    /// Earlier traffic wore tracks where drivers cross clearings: the vehicle, on an arc, drives
+    /// over worn ground (or the trail it is leaving) almost everywhere, and the tracks cover a
+    /// small share of the clearings' area.
+    #[test]
+    fn clearing_crossings_drive_on_worn_tracks() {
+        let config = GeneratorConfig::default();
+        let (mut on, mut arc, mut worn, mut clearing) = (0usize, 0usize, 0usize, 0usize);
+        for seed in 0..4 {
+            let run = run(&config, seed, 0).unwrap();
+            let side = run.world.side;
+            let cover = &run.world.cover;
+            worn += cover.wear.iter().zip(&cover.clearing_of).filter(|(&w, c)| w > 0.0 && c.is_some()).count();
+            clearing += cover.clearing_of.iter().filter(|c| c.is_some()).count();
+            for r in &run.routes {
+                for t in &r.ticks {
+                    if r.path[t.progress].mode == Mode::Arc {
+                        arc += 1;
+                        let k = t.state.x as usize * side + t.state.y as usize;
+                        // Tracks start on the trail (which wear does not mark).
+                        on += usize::from(cover.wear[k] > 0.0 || cover.class[k] == Cover::Trail);
+                    }
+                }
+            }
+        }
+        let (share, area) = (on as f64 / arc as f64, worn as f64 / clearing as f64);
+        eprintln!("{arc} ticks on arcs, {share:.3} on worn ground or trail; tracks cover {area:.3} of the clearings");
+        assert!(arc > 100 && share > 0.9, "{share}");
+        assert!(area < 0.5, "{area}");
     }
 }

@@ -17,7 +17,9 @@
 //!   clamped to 0–255. The surface colour is the class's, scaled on vegetation classes by a
 //!   per-scene factor (season, vigour), by a spatially coherent `tint` (soil moisture) and by
 //!   a per-cell `luminance` texture; within [`SensorConfig::verge_m`] of a trail's edge it
-//!   fades from the trail's colour into the neighbouring class's (the worn verge). `G_σ` is a
+//!   fades from the trail's colour into the neighbouring class's (the worn verge), and on a
+//!   worn track across a clearing it is moved towards the trail's by the wear (as is the
+//!   roughness median, geometrically; see `crossings`). `G_σ` is a
 //!   Gaussian of standard deviation σ drawn per scene ([`SensorConfig::colour_blur_m`]): a
 //!   cell's mean colour averages camera pixels whose footprint and registration error span
 //!   more than the cell, which is why the real maps are smooth (their colour autocorrelation
@@ -113,7 +115,10 @@ impl FeatureMap {
             let mut normal = || -> f64 { rng.sample(StandardNormal) };
             let height = terrain.elevation[k] + cover.height[k] + config.height_noise_m * normal();
             let log_noise = rho * coherent + (1.0 - rho * rho).sqrt() * normal();
-            let roughness = p.variance_median * (p.variance_log_sd * log_noise).exp();
+            // Worn ground (see `crossings`) is as much smoother as it is worn.
+            let wear = cover.wear[k];
+            let median = p.variance_median.powf(1.0 - wear) * classes.trail.variance_median.powf(wear);
+            let roughness = median * (p.variance_log_sd * log_noise).exp();
             let variance =
                 (roughness + terrain.slope_sq(i, j) / 12.0 + config.variance_floor).min(config.variance_clip);
             let shade = (1.0 + config.tint_amplitude * tint.at(i as f64 + 0.5, j as f64 + 0.5))
@@ -122,6 +127,7 @@ impl FeatureMap {
             let d = cover.trail_edge_m[k];
             let verge =
                 if class != Cover::Trail && !class.is_obstacle() && d < verge_m { d.max(0.0) / verge_m } else { 1.0 };
+            let verge = verge.min(1.0 - wear);
             channels[0].push(height as f32);
             channels[1].push(variance as f32);
             for c in 0..3 {
