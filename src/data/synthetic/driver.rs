@@ -43,7 +43,8 @@
 //! [`DrivingConfig::turn_threshold_deg`].
 //!
 //! **Clearings.** At a clearing's *entry* — the first trail point
-//! [`DrivingConfig::clearing_entry_depth_m`] inside it — the driver leaves the trail with
+//! [`DrivingConfig::clearing_entry_depth_m`] inside it, or the first after a junction there
+//! (see `crossings`) — the driver leaves the trail with
 //! probability [`DriverProfile::leave_trail_prob`] and crosses the clearing on one of the
 //! entry's *tracks* (see `crossings`): an arc, the circle tangent to the trail through one of
 //! the clearing's exits, where a trail (this one or another) leaves it with at least
@@ -60,7 +61,6 @@
 //! end.
 
 use super::config::{DriverProfile, DrivingConfig};
-use super::cover::CoverMap;
 use super::crossings::{bearing, Track};
 use super::noise::Noise1;
 use super::trails::{TrailNetwork, STEP_M};
@@ -157,8 +157,6 @@ impl Route {
 pub struct Ground<'a> {
     /// The trails.
     pub net: &'a TrailNetwork,
-    /// The cover (clearings).
-    pub cover: &'a CoverMap,
     /// The tracks across clearings.
     pub tracks: &'a [Track],
 }
@@ -662,7 +660,7 @@ mod tests {
         let (net, cover) = t_junction(clearing);
         let blocked = vec![false; SIDE * SIDE];
         let tracks = crossings::tracks(&mut stream(1, "test-tracks", 0), &net, &cover, &blocked, &c.driving, &c.cover);
-        let ground = Ground { net: &net, cover: &cover, tracks: &tracks };
+        let ground = Ground { net: &net, tracks: &tracks };
         let bicycle = Bicycle::new(&c.vehicle);
         let profiles = vec![p.clone()];
         let start = Start { trail: 0, index, dir: 1 };

@@ -203,7 +203,7 @@ pub fn run(config: &GeneratorConfig, seed: u64, scene: usize) -> Result<SceneRun
     let world = World::generate(config, seed, scene);
     let quota = config.scene_quota(scene);
     let bicycle = Bicycle::new(&config.vehicle);
-    let ground = Ground { net: &world.net, cover: &world.cover, tracks: &world.tracks };
+    let ground = Ground { net: &world.net, tracks: &world.tracks };
     let m = &config.sampling;
     let g = config.grid;
     let half = (g / 2) as i64;
