@@ -10,8 +10,11 @@
 //! * **across the path**: each channel and the luminance `(r + g + b) / 3` sampled
 //!   perpendicular to the smoothed path at offsets `−15 … 15` m, averaged along the path; from
 //!   the luminance profile the trail's width (full width at half the peak's height above the
-//!   surroundings, `|offset| ≥ 10`) and brightness; from the height profile the depth of the
-//!   corridor; the variance at the path and 4–6 m beside it; the share of cells more than
+//!   surroundings, `|offset| ≥ 10`) and brightness; where the path runs across that band (at
+//!   each cross-section on it, the distance from the path to the middle of the cells above
+//!   the half-height, and that distance over the band's half width: drivers who keep to the
+//!   centre line score 0, who hold a line along its edge 1); from the height profile the
+//!   depth of the corridor; the variance at the path and 4–6 m beside it; the share of cells more than
 //!   [`AWAY_M`] from the path that are as bright as the path (other trails, worn open ground)
 //!   and how smooth they are;
 //! * **texture**: the autocorrelation of each channel along rows and columns, its e-folding
@@ -203,12 +206,11 @@ fn bilinear(p: &[f64], rows: usize, cols: usize, x: f64, y: f64) -> f64 {
     (1.0 - fx) * ((1.0 - fy) * at(i, j) + fy * at(i, j + 1)) + fx * ((1.0 - fy) * at(i + 1, j) + fy * at(i + 1, j + 1))
 }
 
-/// Mean cross-path profile of each plane at offsets `−PROFILE_HALF_M ..= PROFILE_HALF_M`.
-fn profiles(planes: &[Vec<f64>], path: &[Cell], rows: usize, cols: usize) -> Vec<Vec<f64>> {
+/// Cross-sections of the path: every second point of the path smoothed over
+/// `±SMOOTHING` points, with the unit normal of its direction (points where the smoothed path
+/// stands still are skipped).
+fn cross_sections(path: &[Cell]) -> Vec<([f64; 2], [f64; 2])> {
     let n = path.len();
-    let width = (2 * PROFILE_HALF_M + 1) as usize;
-    let mut sum = vec![vec![0.0; width]; planes.len()];
-    let mut count = vec![vec![0usize; width]; planes.len()];
     let smooth: Vec<(f64, f64)> = (0..n)
         .map(|i| {
             let (a, b) = (i.saturating_sub(SMOOTHING), (i + SMOOTHING).min(n - 1));
@@ -217,17 +219,32 @@ fn profiles(planes: &[Vec<f64>], path: &[Cell], rows: usize, cols: usize) -> Vec
             (sx / k, sy / k)
         })
         .collect();
-    for i in (1..n.saturating_sub(1)).step_by(2) {
-        let (tx, ty) = (smooth[i + 1].0 - smooth[i - 1].0, smooth[i + 1].1 - smooth[i - 1].1);
-        let len = tx.hypot(ty);
-        if len < 1e-9 {
-            continue;
-        }
-        let (nx, ny) = (-ty / len, tx / len);
-        for (o, off) in (-PROFILE_HALF_M..=PROFILE_HALF_M).enumerate() {
-            let (x, y) = (smooth[i].0 + off as f64 * nx, smooth[i].1 + off as f64 * ny);
-            for (c, p) in planes.iter().enumerate() {
-                let v = bilinear(p, rows, cols, x, y);
+    (1..n.saturating_sub(1))
+        .step_by(2)
+        .filter_map(|i| {
+            let (tx, ty) = (smooth[i + 1].0 - smooth[i - 1].0, smooth[i + 1].1 - smooth[i - 1].1);
+            let len = tx.hypot(ty);
+            (len >= 1e-9).then(|| ([smooth[i].0, smooth[i].1], [-ty / len, tx / len]))
+        })
+        .collect()
+}
+
+/// A plane sampled across the path at the cross-section `(at, normal)`, offsets
+/// `−PROFILE_HALF_M ..= PROFILE_HALF_M` (NaN outside the crop).
+fn section(p: &[f64], rows: usize, cols: usize, (at, normal): ([f64; 2], [f64; 2])) -> Vec<f64> {
+    (-PROFILE_HALF_M..=PROFILE_HALF_M)
+        .map(|off| bilinear(p, rows, cols, at[0] + off as f64 * normal[0], at[1] + off as f64 * normal[1]))
+        .collect()
+}
+
+/// Mean cross-path profile of each plane at offsets `−PROFILE_HALF_M ..= PROFILE_HALF_M`.
+fn profiles(planes: &[Vec<f64>], path: &[Cell], rows: usize, cols: usize) -> Vec<Vec<f64>> {
+    let width = (2 * PROFILE_HALF_M + 1) as usize;
+    let mut sum = vec![vec![0.0; width]; planes.len()];
+    let mut count = vec![vec![0usize; width]; planes.len()];
+    for cs in cross_sections(path) {
+        for (c, p) in planes.iter().enumerate() {
+            for (o, v) in section(p, rows, cols, cs).into_iter().enumerate() {
                 if v.is_finite() {
                     sum[c][o] += v;
                     count[c][o] += 1;
@@ -239,6 +256,38 @@ fn profiles(planes: &[Vec<f64>], path: &[Cell], rows: usize, cols: usize) -> Vec
         .zip(&count)
         .map(|(s, n)| s.iter().zip(n).map(|(&s, &n)| if n > 0 { s / n as f64 } else { f64::NAN }).collect())
         .collect()
+}
+
+/// The cells `lo ..= hi` (offsets) of a cross-section around offset `from` whose values are at
+/// least `half`.
+fn band(section: &[f64], from: i64, half: f64) -> (i64, i64) {
+    let at = |o: i64| section[(o + PROFILE_HALF_M) as usize];
+    let extent = |dir: i64| {
+        let mut o = from;
+        while (o + dir).abs() <= PROFILE_HALF_M && at(o + dir) >= half {
+            o += dir;
+        }
+        o
+    };
+    (extent(-1), extent(1))
+}
+
+/// Where the path runs across the bright band it follows: at every cross-section whose path
+/// cell is at least `half` bright, the distance from the path to the middle of the band of
+/// cells at least `half` bright around it, in m and as a share of the band's half width;
+/// the medians over those cross-sections (NaN when there are none).
+fn line_across_band(lum: &[f64], path: &[Cell], rows: usize, cols: usize, half: f64) -> (f64, f64) {
+    let (mut metres, mut share) = (Vec::new(), Vec::new());
+    for cs in cross_sections(path) {
+        let s = section(lum, rows, cols, cs);
+        if s[PROFILE_HALF_M as usize] >= half {
+            let (lo, hi) = band(&s, 0, half);
+            let off = (lo + hi) as f64 / 2.0;
+            metres.push(off.abs());
+            share.push(off.abs() / ((hi - lo + 1) as f64 / 2.0));
+        }
+    }
+    (quantile(&metres, 0.5), quantile(&share, 0.5))
 }
 
 /// Normalised autocorrelation of a plane along rows and columns at lags `0 ..= MAX_LAG`.
@@ -372,16 +421,14 @@ fn measure(s: &Sample) -> Measured {
         .fold((0, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
     let lum_base = baseline(lum);
     let half = lum_base + 0.5 * (peak - lum_base);
-    let extent = |dir: i64| {
-        let mut o = peak_at;
-        while (o + dir).abs() <= PROFILE_HALF_M && at(lum, o + dir) >= half {
-            o += dir;
-        }
-        o
-    };
-    let width = if peak > lum_base { (extent(1) - extent(-1) + 1) as f64 } else { 0.0 };
+    let (lo, hi) = band(&prof[lum], peak_at, half);
+    let width = if peak > lum_base { (hi - lo + 1) as f64 } else { 0.0 };
     push("across the path", "trail width (luminance FWHM), m".into(), width);
     push("across the path", "trail brightness above surroundings (luminance)".into(), peak - lum_base);
+    let (line_m, line_share) =
+        if peak > lum_base { line_across_band(&planes[lum], &path, rows, cols, half) } else { (f64::NAN, f64::NAN) };
+    push("across the path", "path's distance from the band's middle (median), m".into(), line_m);
+    push("across the path", "that distance as a share of the band's half width".into(), line_share);
     push("across the path", "height corridor depth (surroundings − path), m".into(), baseline(0) - at(0, 0));
     push("across the path", "variance at the path, m²".into(), at(1, 0));
     push(
@@ -659,6 +706,11 @@ mod tests {
     /// A straight trail along row 40: bright, smooth and 4 m lower than its surroundings,
     /// 5 cells wide; the path runs down its middle.
     fn trail_sample(width: i64) -> Sample {
+        trail_sample_on(width, 40)
+    }
+
+    /// [`trail_sample`] with the path along row `row`.
+    fn trail_sample_on(width: i64, row: i64) -> Sample {
         let n = 80usize;
         let mut feat = vec![0f32; 5 * n * n];
         for i in 0..n {
@@ -672,7 +724,7 @@ mod tests {
                 }
             }
         }
-        let cells = |a: i64, b: i64| (a..b).map(|j| (40, j)).collect::<Vec<_>>();
+        let cells = |a: i64, b: i64| (a..b).map(|j| (row, j)).collect::<Vec<_>>();
         let times = |len: usize| (0..len).map(|t| t as f64 * 0.2).collect::<Vec<_>>();
         let past = cells(10, 40);
         let future = cells(40, 70);
@@ -712,6 +764,11 @@ mod tests {
         assert!(value(&m, "red autocorrelation length") > 5.0);
         let m9 = measure(&trail_sample(9));
         assert_eq!(value(&m9, "trail width"), 9.0);
+        assert_eq!((value(&m, "path's distance"), value(&m, "that distance")), (0.0, 0.0));
+        // Rows 36–44, the path on row 42: 2 m from the middle, 2 / 4.5 of the half width.
+        let side = measure(&trail_sample_on(9, 42));
+        assert_eq!(value(&side, "path's distance"), 2.0);
+        assert!((value(&side, "that distance") - 2.0 / 4.5).abs() < 1e-12);
     }
 
     #[test]

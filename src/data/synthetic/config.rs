@@ -542,6 +542,18 @@ pub struct DrivingConfig {
     pub speed_jitter: f64,
     /// Wavelength of a driver's lateral wander about the trail centre, m. Default 30.
     pub lane_wander_wavelength_m: f64,
+    /// The line a driver holds across the trail, drawn per route, as a share of the room the
+    /// trail leaves beside the vehicle (its half width less [`DrivingConfig::lane_margin_m`];
+    /// positive: left of the centre line in the direction of travel); the wander is about this
+    /// line. Real drivers hold a line of their own — one side, one worn wheel track — not the
+    /// centre: on the authors' two samples the path runs half-way between the bright band's
+    /// middle and its edge, beyond the 97th percentile of a benchmark whose drivers kept to the
+    /// centre (`kinirl dataset-stats --compare-real`, "path's distance from the band's
+    /// middle"). Default [−0.6, 0.6].
+    pub lane_line: Span,
+    /// Half the vehicle's width, m: the line keeps the vehicle's centre this far inside the
+    /// trail's edge, so a narrow trail is driven down its middle. Default 1.
+    pub lane_margin_m: f64,
     /// A driver considers leaving the trail once the route is this deep inside a clearing, m.
     /// Default 4.
     pub clearing_entry_depth_m: f64,
@@ -571,6 +583,8 @@ impl Default for DrivingConfig {
             max_routes_per_scene: 400,
             speed_jitter: 0.06,
             lane_wander_wavelength_m: 30.0,
+            lane_line: [-0.6, 0.6],
+            lane_margin_m: 1.0,
             clearing_entry_depth_m: 4.0,
             arc_max_curvature: 0.06,
             arc_clearance_m: 2.0,
@@ -976,10 +990,12 @@ impl GeneratorConfig {
                 && d.clearing_entry_depth_m >= 0.0
                 && d.arc_max_curvature > 0.0
                 && d.arc_clearance_m >= 0.0
-                && d.arc_max_length_m > 0.0,
+                && d.arc_max_length_m > 0.0
+                && span_ok(d.lane_line, -1.0, 1.0)
+                && d.lane_margin_m >= 0.0,
             "driving",
             "positive lengths and times, plan_horizon_m > junction_probe_m, \
-             decision_distance_m ≤ plan_horizon_m, \
+             decision_distance_m ≤ plan_horizon_m, lane_line within [−1, 1], \
              min_branch_length_m > junction_probe_m, comfort_brake ≤ vehicle.max_brake, \
              max_turn_deg > turn_threshold_deg",
         )?;
@@ -995,12 +1011,14 @@ impl GeneratorConfig {
                     && p.lookahead_time_s >= 0.0
                     && p.corner_cutting_m >= 0.0
                     && (0.0..1.0).contains(&p.lane_wander)
+                    && p.lane_wander + d.lane_line[0].abs().max(d.lane_line[1].abs()) < 1.0
                     && (0.0..=1.0).contains(&p.leave_trail_prob)
                     && p.turn_preference.is_finite()
                     && p.hurry >= 0.0,
                 &format!("drivers[{k}]"),
                 "a name, weight ≥ 0, positive speeds, comfort_lat_accel ≤ vehicle.max_lat_accel, \
-                 lane_wander in [0, 1), leave_trail_prob in [0, 1]",
+                 lane_wander in [0, 1) and below 1 − |driving.lane_line| (the line and the wander \
+                 keep to the trail), leave_trail_prob in [0, 1]",
             )?;
         }
         check(self.drivers.iter().map(|p| p.weight).sum::<f64>() > 0.0, "drivers", "the weights must not all be zero")?;
@@ -1083,6 +1101,13 @@ mod tests {
         c.sampling.straight_max_deg = 60.0;
         let e = c.validate().unwrap_err().to_string();
         assert!(e.contains("sampling"), "{e}");
+        // A line so far out that the explorers' wander would leave the trail.
+        let mut c = GeneratorConfig::default();
+        c.driving.lane_line = [-0.8, 0.8];
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("drivers[0]") && e.contains("lane_line"), "{e}");
+        c.driving.lane_line = [0.3, 0.2];
+        assert!(c.validate().unwrap_err().to_string().contains("driving"));
     }
 
     #[test]

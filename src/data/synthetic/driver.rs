@@ -2,8 +2,11 @@
 //! model, and arcs across clearings from trail to trail.
 //!
 //! **Reference path.** A route is a reference path of points 1 m apart, built ahead of the
-//! vehicle as it drives: along a trail's centre line (offset by a slow lateral *wander* of
-//! [`DriverProfile::lane_wander`] × half the local width), through junctions onto the chosen
+//! vehicle as it drives: along the driver's *line* across the trail (the route's
+//! [`Driver::line`] × the room beside the vehicle, half the local width less
+//! [`DrivingConfig::lane_margin_m`], from the centre line, on the same side of it in the
+//! direction of travel; see [`DrivingConfig::lane_line`]) with a slow lateral *wander* of
+//! [`DriverProfile::lane_wander`] × half the width about it, through junctions onto the chosen
 //! branch, and possibly off the trail onto an arc. The tracker follows the path smoothed by a
 //! moving average of half-width [`DriverProfile::corner_cutting_m`], which rounds corners and
 //! junction turns inwards (corner cutting); the shoulders and junction surroundings are
@@ -215,11 +218,22 @@ struct Candidate {
     utility: f64,
 }
 
+/// Who drives a route.
+#[derive(Clone, Copy, Debug)]
+pub struct Driver {
+    /// Index of the driver's profile.
+    pub profile: usize,
+    /// The line held across the trail, as a share of the room beside the vehicle (positive:
+    /// left of the centre line in the direction of travel; see [`DrivingConfig::lane_line`]).
+    pub line: f64,
+}
+
 /// The route being built and driven.
 struct Planner<'a> {
     ground: &'a Ground<'a>,
     config: &'a DrivingConfig,
     profile: &'a DriverProfile,
+    line: f64,
     bicycle: &'a Bicycle,
     cruise: f64,
     /// Half-window of the corner-cutting average, points.
@@ -245,11 +259,13 @@ impl Planner<'_> {
         self.path.push(PathPoint { pos, mode });
     }
 
-    /// The trail point `index` with the driver's lateral wander applied.
+    /// The trail point `index` moved onto the driver's line, with its lateral wander.
     fn trail_point(&self, trail: usize, index: usize, dir: i64) -> [f64; 2] {
         let t = &self.ground.net.trails[trail];
         let h = self.ground.net.heading_at(trail, index, dir);
-        let offset = self.profile.lane_wander * 0.5 * t.widths[index] * self.wander.at(self.raw.len() as f64 * STEP_M);
+        let half = 0.5 * t.widths[index];
+        let wander = self.profile.lane_wander * self.wander.at(self.raw.len() as f64 * STEP_M) * half;
+        let offset = self.line * (half - self.config.lane_margin_m).max(0.0) + wander;
         let p = t.points[index];
         [p[0] - offset * h.sin(), p[1] + offset * h.cos()]
     }
@@ -471,16 +487,17 @@ pub fn drive(
     bicycle: &Bicycle,
     config: &DrivingConfig,
     profiles: &[DriverProfile],
-    profile: usize,
+    driver: Driver,
     start: Start,
 ) -> Route {
-    let p = &profiles[profile];
+    let p = &profiles[driver.profile];
     let cruise = p.speed_mps * (1.0 + config.speed_jitter * rng.random_range(-1.0..1.0));
     let route_len = cruise * config.route_duration_s + config.plan_horizon_m;
     let mut planner = Planner {
         ground,
         config,
         profile: p,
+        line: driver.line,
         bicycle,
         cruise,
         cut: (p.corner_cutting_m / STEP_M).round() as usize,
@@ -534,7 +551,7 @@ pub fn drive(
         let v_target = target_speed(&planner, progress, horizon, state.v);
         drive_towards(&mut state, bicycle, t, lookahead, v_target, config);
     }
-    Route { profile, cruise_speed: cruise, path: planner.path, ticks, junctions: planner.junctions }
+    Route { profile: driver.profile, cruise_speed: cruise, path: planner.path, ticks, junctions: planner.junctions }
 }
 
 /// Pure-pursuit steering towards `target` and proportional speed control.
@@ -654,18 +671,26 @@ mod tests {
     }
 
     /// Drives `n` routes of profile `p` from trail point `index` (x = 10 + index) towards the
-    /// junction at x = 150.
+    /// junction at x = 150, on the centre line.
     fn drive_many(p: &DriverProfile, n: usize, clearing: bool, index: usize) -> Vec<Route> {
+        drive_on_line(p, n, clearing, index, 0.0)
+    }
+
+    /// [`drive_many`] holding `line`.
+    fn drive_on_line(p: &DriverProfile, n: usize, clearing: bool, index: usize, line: f64) -> Vec<Route> {
         let c = GeneratorConfig::default();
         let (net, cover) = t_junction(clearing);
         let blocked = vec![false; SIDE * SIDE];
         let tracks = crossings::tracks(&mut stream(1, "test-tracks", 0), &net, &cover, &blocked, &c.driving, &c.cover);
         let ground = Ground { net: &net, tracks: &tracks };
         let bicycle = Bicycle::new(&c.vehicle);
-        let profiles = vec![p.clone()];
         let start = Start { trail: 0, index, dir: 1 };
+        let profiles = [p.clone()];
+        let driver = Driver { profile: 0, line };
         (0..n)
-            .map(|k| drive(&mut stream(1, "test-route", k as u64), &ground, &bicycle, &c.driving, &profiles, 0, start))
+            .map(|k| {
+                drive(&mut stream(1, "test-route", k as u64), &ground, &bicycle, &c.driving, &profiles, driver, start)
+            })
             .collect()
     }
 
@@ -723,6 +748,24 @@ mod tests {
             assert!(min_v < 0.8 * r.cruise_speed && min_v < turn_speed + 0.5, "min {min_v} vs turn {turn_speed}");
             let end = r.ticks.last().unwrap().state;
             assert!(end.y > 130.0, "the route continues along the branch");
+        }
+    }
+
+    #[test]
+    fn drivers_hold_their_line_across_the_trail() {
+        let mut p = profile("steady");
+        p.lane_wander = 0.0;
+        // Trail 0 runs along +x at y = 100, 4 m wide: left of its centre line is +y, and the
+        // room beside the vehicle is 2 − 1 m.
+        for line in [0.6, 0.0, -0.3] {
+            for r in drive_on_line(&p, 3, false, 0, line) {
+                let straight: Vec<f64> =
+                    r.ticks.iter().filter(|t| (40.0..120.0).contains(&t.state.x)).map(|t| t.state.y - 100.0).collect();
+                assert!(straight.len() > 50);
+                for y in straight {
+                    assert!((y - line).abs() < 0.2, "line {line}: {y} m from the centre line");
+                }
+            }
         }
     }
 

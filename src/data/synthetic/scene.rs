@@ -6,7 +6,8 @@
 //! whichever other scenes exist.
 //!
 //! **Routes.** Each route draws a driver profile (by weight), a start on a trail (trails by
-//! length, a point away from the ends, a random direction) and is driven (see `driver`). Its
+//! length, a point away from the ends, a random direction) and, from a stream of its own, the
+//! line its driver holds across the trails, and is driven (see `driver`). Its
 //! continuous path is rasterised in scene cells; if it ever enters an obstacle cell or leaves
 //! the scene, the route is truncated just before (never observed with the default
 //! configuration, but checked; the count is recorded).
@@ -220,7 +221,10 @@ pub fn run(config: &GeneratorConfig, seed: u64, scene: usize) -> Result<SceneRun
         let Some(start) = pick_start(&mut rng, &world.net, start_margin) else {
             break;
         };
-        let route = driver::drive(&mut rng, &ground, &bicycle, &config.driving, &config.drivers, profile, start);
+        // The line has its own stream: drawing it leaves every other draw of the route as it was.
+        let line = draw(&mut stream(seed, "line", ((scene as u64) << 32) | r as u64), config.driving.lane_line);
+        let driver = driver::Driver { profile, line };
+        let route = driver::drive(&mut rng, &ground, &bicycle, &config.driving, &config.drivers, driver, start);
         let times: Vec<f64> = route.ticks.iter().map(|t| t.t).collect();
         let points: Vec<[f64; 2]> = route.ticks.iter().map(|t| [t.state.x, t.state.y]).collect();
         let visits = raster::rasterize(&times, &points);
