@@ -14,9 +14,9 @@
 //!   each cross-section on it, the distance from the path to the middle of the cells above
 //!   the half-height, and that distance over the band's half width: drivers who keep to the
 //!   centre line score 0, who hold a line along its edge 1); from the height profile the
-//!   depth of the corridor; the variance at the path and 4–6 m beside it; the share of cells more than
-//!   [`AWAY_M`] from the path that are as bright as the path (other trails, worn open ground)
-//!   and how smooth they are;
+//!   depth of the corridor; the variance at the path and 4–6 m beside it; the share of cells
+//!   more than [`AWAY_M`] from the path that are as bright as the path (other trails, worn
+//!   open ground) and how smooth they are;
 //! * **texture**: the autocorrelation of each channel along rows and columns, its e-folding
 //!   length, and the cell-scale residual (a cell minus the mean of its 3 × 3 neighbourhood);
 //! * **distribution**: the shares of smooth (variance < 0.1 m²) and clipped (≥ 4.9 m²)
@@ -206,10 +206,13 @@ fn bilinear(p: &[f64], rows: usize, cols: usize, x: f64, y: f64) -> f64 {
     (1.0 - fx) * ((1.0 - fy) * at(i, j) + fy * at(i, j + 1)) + fx * ((1.0 - fy) * at(i + 1, j) + fy * at(i + 1, j + 1))
 }
 
+/// A point of the smoothed path and the unit normal of its direction there.
+type CrossSection = ([f64; 2], [f64; 2]);
+
 /// Cross-sections of the path: every second point of the path smoothed over
 /// `±SMOOTHING` points, with the unit normal of its direction (points where the smoothed path
 /// stands still are skipped).
-fn cross_sections(path: &[Cell]) -> Vec<([f64; 2], [f64; 2])> {
+fn cross_sections(path: &[Cell]) -> Vec<CrossSection> {
     let n = path.len();
     let smooth: Vec<(f64, f64)> = (0..n)
         .map(|i| {
@@ -231,18 +234,19 @@ fn cross_sections(path: &[Cell]) -> Vec<([f64; 2], [f64; 2])> {
 
 /// A plane sampled across the path at the cross-section `(at, normal)`, offsets
 /// `−PROFILE_HALF_M ..= PROFILE_HALF_M` (NaN outside the crop).
-fn section(p: &[f64], rows: usize, cols: usize, (at, normal): ([f64; 2], [f64; 2])) -> Vec<f64> {
+fn section(p: &[f64], rows: usize, cols: usize, &(at, normal): &CrossSection) -> Vec<f64> {
     (-PROFILE_HALF_M..=PROFILE_HALF_M)
         .map(|off| bilinear(p, rows, cols, at[0] + off as f64 * normal[0], at[1] + off as f64 * normal[1]))
         .collect()
 }
 
-/// Mean cross-path profile of each plane at offsets `−PROFILE_HALF_M ..= PROFILE_HALF_M`.
-fn profiles(planes: &[Vec<f64>], path: &[Cell], rows: usize, cols: usize) -> Vec<Vec<f64>> {
+/// Mean profile of each plane over the cross-sections, at offsets
+/// `−PROFILE_HALF_M ..= PROFILE_HALF_M`.
+fn profiles(planes: &[Vec<f64>], sections: &[CrossSection], rows: usize, cols: usize) -> Vec<Vec<f64>> {
     let width = (2 * PROFILE_HALF_M + 1) as usize;
     let mut sum = vec![vec![0.0; width]; planes.len()];
     let mut count = vec![vec![0usize; width]; planes.len()];
-    for cs in cross_sections(path) {
+    for cs in sections {
         for (c, p) in planes.iter().enumerate() {
             for (o, v) in section(p, rows, cols, cs).into_iter().enumerate() {
                 if v.is_finite() {
@@ -272,13 +276,13 @@ fn band(section: &[f64], from: i64, half: f64) -> (i64, i64) {
     (extent(-1), extent(1))
 }
 
-/// Where the path runs across the bright band it follows: at every cross-section whose path
-/// cell is at least `half` bright, the distance from the path to the middle of the band of
+/// Where the path runs across the bright band it follows: at every one of its cross-sections
+/// whose path cell is at least `half` bright, the distance from the path to the middle of the band of
 /// cells at least `half` bright around it, in m and as a share of the band's half width;
 /// the medians over those cross-sections (NaN when there are none).
-fn line_across_band(lum: &[f64], path: &[Cell], rows: usize, cols: usize, half: f64) -> (f64, f64) {
+fn line_across_band(lum: &[f64], sections: &[CrossSection], rows: usize, cols: usize, half: f64) -> (f64, f64) {
     let (mut metres, mut share) = (Vec::new(), Vec::new());
-    for cs in cross_sections(path) {
+    for cs in sections {
         let s = section(lum, rows, cols, cs);
         if s[PROFILE_HALF_M as usize] >= half {
             let (lo, hi) = band(&s, 0, half);
@@ -409,7 +413,8 @@ fn measure(s: &Sample) -> Measured {
         push("path vs off-path", format!("{} off the path (median)", CHANNELS[c]), off);
         push("path vs off-path", format!("{} contrast (on − off) / sd", CHANNELS[c]), (on - off) / sd(p));
     }
-    let prof = profiles(&planes, &path, rows, cols);
+    let sections = cross_sections(&path);
+    let prof = profiles(&planes, &sections, rows, cols);
     let at = |c: usize, off: i64| prof[c][(off + PROFILE_HALF_M) as usize];
     let baseline = |c: usize| {
         finite_mean(&(-PROFILE_HALF_M..=PROFILE_HALF_M).filter(|o| o.abs() >= 10).map(|o| at(c, o)).collect::<Vec<_>>())
@@ -425,8 +430,11 @@ fn measure(s: &Sample) -> Measured {
     let width = if peak > lum_base { (hi - lo + 1) as f64 } else { 0.0 };
     push("across the path", "trail width (luminance FWHM), m".into(), width);
     push("across the path", "trail brightness above surroundings (luminance)".into(), peak - lum_base);
-    let (line_m, line_share) =
-        if peak > lum_base { line_across_band(&planes[lum], &path, rows, cols, half) } else { (f64::NAN, f64::NAN) };
+    let (line_m, line_share) = if peak > lum_base {
+        line_across_band(&planes[lum], &sections, rows, cols, half)
+    } else {
+        (f64::NAN, f64::NAN)
+    };
     push("across the path", "path's distance from the band's middle (median), m".into(), line_m);
     push("across the path", "that distance as a share of the band's half width".into(), line_share);
     push("across the path", "height corridor depth (surroundings − path), m".into(), baseline(0) - at(0, 0));

@@ -216,13 +216,14 @@ pub fn run(config: &GeneratorConfig, seed: u64, scene: usize) -> Result<SceneRun
         if samples.len() >= quota {
             break;
         }
-        let mut rng = stream(seed, "route", ((scene as u64) << 32) | r as u64);
+        let id = ((scene as u64) << 32) | r as u64;
+        let mut rng = stream(seed, "route", id);
         let profile = pick_profile(&mut rng, config);
         let Some(start) = pick_start(&mut rng, &world.net, start_margin) else {
             break;
         };
         // The line has its own stream: drawing it leaves every other draw of the route as it was.
-        let line = draw(&mut stream(seed, "line", ((scene as u64) << 32) | r as u64), config.driving.lane_line);
+        let line = draw(&mut stream(seed, "line", id), config.driving.lane_line);
         let driver = driver::Driver { profile, line };
         let route = driver::drive(&mut rng, &ground, &bicycle, &config.driving, &config.drivers, driver, start);
         let times: Vec<f64> = route.ticks.iter().map(|t| t.t).collect();
