@@ -10,7 +10,7 @@
 //! Run: `cargo bench --bench mdp`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use kinirl::mdp::{solve, svf, Backup, Grid, Sweep, ValueIterationConfig};
+use kinirl::mdp::{solve, svf, value_iteration, Backup, Grid, Policy, Sweep, ValueIterationConfig};
 use kinirl::metrics::nll;
 use std::hint::black_box;
 
@@ -48,6 +48,24 @@ fn bench(c: &mut Criterion) {
         }
     }
     group.finish();
+    // The parts of the synchronous, authors' pipeline, for the profile (issue 13).
+    let vi = ValueIterationConfig { tolerance: 0.01, sweep: Sweep::Synchronous, ..Default::default() };
+    let (value, policy) = solve(g, &r, &vi, 20.0).expect("solve");
+    let mut parts = c.benchmark_group("mdp_parts");
+    parts.bench_function("value_iteration", |b| {
+        b.iter(|| black_box(value_iteration(g, black_box(&r), &vi, 20.0).expect("vi").iterations))
+    });
+    parts.bench_function("policy", |b| {
+        b.iter(|| {
+            let p = Policy::from_values(g, black_box(&r), &value.value, vi.discount, vi.backup, 20.0);
+            black_box(p.expect("policy").prob[0][0])
+        })
+    });
+    parts.bench_function("svf", |b| {
+        b.iter(|| black_box(svf::expected_svf(black_box(&policy), path[0], 56).expect("svf")[0]))
+    });
+    parts.bench_function("nll", |b| b.iter(|| black_box(nll(black_box(&policy), &path, "bench").expect("nll").value)));
+    parts.finish();
 }
 
 criterion_group!(benches, bench);

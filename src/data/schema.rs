@@ -226,6 +226,8 @@ pub struct SceneInfo {
     pub brightness: f64,
     /// Lighting colour temperature.
     pub colour_temperature: f64,
+    /// Factor on the trail surface's roughness (`sensor.trail_roughness`).
+    pub trail_roughness: f64,
     /// Routes driven.
     pub routes: usize,
     /// Routes truncated because they entered an obstacle or left the scene.

@@ -444,6 +444,14 @@ pub struct SensorConfig {
     pub variance_coherence: f64,
     /// Wavelength of the coherent part of the variance noise, m. Default 6.
     pub variance_wavelength_m: f64,
+    /// Per-scene factor on the trail surface's roughness (the trail class's variance median
+    /// and, through the wear, the worn tracks'), drawn log-uniformly: packed dirt, gravel and
+    /// loose sand differ. Default [1, 1] (off). The two real crops' path variance differs by
+    /// ×4 (0.0055 and 0.022 m²) while one trail roughness puts every scene's between 0.010
+    /// and 0.014 (`kinirl dataset-stats --compare-real`); [0.25, 3] spans the real pair, but
+    /// it changed neither the realism judge nor the transfer check beyond their noise (the
+    /// difference is about 0.01 sd of the normalised channel), so it is not the default.
+    pub trail_roughness: Span,
 }
 
 impl Default for SensorConfig {
@@ -463,6 +471,7 @@ impl Default for SensorConfig {
             vegetation_brightness: [0.8, 1.2],
             variance_coherence: 0.8,
             variance_wavelength_m: 6.0,
+            trail_roughness: [1.0, 1.0],
         }
     }
 }
@@ -946,10 +955,12 @@ impl GeneratorConfig {
                 && e.verge_m[0] > 0.0
                 && span_ok(e.vegetation_brightness, 0.0, 4.0)
                 && (0.0..=1.0).contains(&e.variance_coherence)
-                && e.variance_wavelength_m > 0.0,
+                && e.variance_wavelength_m > 0.0
+                && span_ok(e.trail_roughness, 1e-3, 1e3),
             "sensor",
             "noise levels ≥ 0, clip > 0, brightness and vegetation_brightness in [0, 4], \
-             colour_blur_m and verge_m in [0, 10] m (verge > 0), variance_coherence in [0, 1]",
+             colour_blur_m and verge_m in [0, 10] m (verge > 0), variance_coherence in [0, 1], \
+             trail_roughness in [0.001, 1000]",
         )?;
         check(
             e.verge_m[1] <= self.cover.shoulder_m + 1.0,

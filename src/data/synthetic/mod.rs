@@ -76,6 +76,12 @@ fn draw(rng: &mut ChaCha8Rng, span: config::Span) -> f64 {
     }
 }
 
+/// A log-uniform draw from `[lo, hi]`, `0 < lo` (exactly `lo` when the span is empty): for
+/// factors, where ×2 and ÷2 are equally far.
+fn draw_log(rng: &mut ChaCha8Rng, span: config::Span) -> f64 {
+    draw(rng, [span[0].ln(), span[1].ln()]).exp()
+}
+
 /// A uniform integer from `[lo, hi]`.
 fn draw_count(rng: &mut ChaCha8Rng, span: [usize; 2]) -> usize {
     rng.random_range(span[0]..=span[1])

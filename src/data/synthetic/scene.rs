@@ -33,7 +33,7 @@ use super::sensor::FeatureMap;
 use super::terrain::Terrain;
 use super::trails::{TrailNetwork, STEP_M};
 use super::vehicle::Bicycle;
-use super::{draw, wrap_angle};
+use super::{draw, draw_log, wrap_angle};
 use crate::data::schema::{JunctionLabel, SceneInfo, Situation, TrajectoryType};
 use crate::error::{Error, Result};
 use crate::rng::{stream, ChaCha8Rng};
@@ -126,8 +126,16 @@ impl World {
             &config.cover,
         );
         cover.wear_down(crossings::wear(&cover, &tracks, &config.cover));
-        let features =
-            FeatureMap::measure(&mut stream(seed, "sensor", s), &terrain, &cover, &config.classes, &config.sensor);
+        // The trail surface's roughness has its own stream, so that drawing it moved no other draw.
+        let trail_roughness = draw_log(&mut stream(seed, "surface", s), config.sensor.trail_roughness);
+        let features = FeatureMap::measure(
+            &mut stream(seed, "sensor", s),
+            &terrain,
+            &cover,
+            &config.classes,
+            &config.sensor,
+            trail_roughness,
+        );
         let cost = cover.cost(&config.classes);
         World { side, terrain, net, cover, features, cost, tracks }
     }
@@ -288,6 +296,7 @@ pub fn run(config: &GeneratorConfig, seed: u64, scene: usize) -> Result<SceneRun
         clearings: world.cover.clearings.len(),
         brightness: world.features.lighting.brightness,
         colour_temperature: world.features.lighting.temperature,
+        trail_roughness: world.features.trail_roughness,
         routes: routes.len(),
         truncated_routes: truncated,
         samples: samples.len(),

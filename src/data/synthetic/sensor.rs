@@ -7,7 +7,8 @@
 //!   metres like the real files;
 //! * **height variance** = `V_c + g²/12 + variance_floor`, clipped at `variance_clip` (5, as in
 //!   the real data). `V_c` is log-normal with the class's median and log-sd (the roughness of
-//!   the cover: a trail's points lie within centimetres, a tree's spread over metres); a share
+//!   the cover: a trail's points lie within centimetres, a tree's spread over metres; the
+//!   trail's median is scaled by the scene's [`SensorConfig::trail_roughness`]); a share
 //!   [`SensorConfig::variance_coherence`] of its log-noise is spatially coherent (patches of
 //!   rougher and smoother grass rather than independent speckle per cell); `g²/12` is the
 //!   variance of heights over a 1 m cell tilted by slope `g`; the floor is range noise;
@@ -76,16 +77,20 @@ pub struct FeatureMap {
     pub channels: [Vec<f32>; CHANNELS],
     /// The drawn lighting.
     pub lighting: Lighting,
+    /// The scene's factor on the trail surface's roughness.
+    pub trail_roughness: f64,
 }
 
 impl FeatureMap {
-    /// Simulates the sensor over a scene.
+    /// Simulates the sensor over a scene whose trail surface is `trail_roughness` times as
+    /// rough as the trail class's median (drawn by the caller from its own stream).
     pub fn measure(
         rng: &mut ChaCha8Rng,
         terrain: &Terrain,
         cover: &CoverMap,
         classes: &ClassTable,
         config: &SensorConfig,
+        trail_roughness: f64,
     ) -> Self {
         let side = terrain.side;
         let n = side * side;
@@ -117,7 +122,9 @@ impl FeatureMap {
             let log_noise = rho * coherent + (1.0 - rho * rho).sqrt() * normal();
             // Worn ground (see `crossings`) is as much smoother as it is worn.
             let wear = cover.wear[k];
-            let median = p.variance_median.powf(1.0 - wear) * classes.trail.variance_median.powf(wear);
+            let trail_median = classes.trail.variance_median * trail_roughness;
+            let own_median = if class == Cover::Trail { trail_median } else { p.variance_median };
+            let median = own_median.powf(1.0 - wear) * trail_median.powf(wear);
             let roughness = median * (p.variance_log_sd * log_noise).exp();
             let variance =
                 (roughness + terrain.slope_sq(i, j) / 12.0 + config.variance_floor).min(config.variance_clip);
@@ -141,7 +148,7 @@ impl FeatureMap {
                 channels[2 + c].push(v.clamp(0.0, 255.0) as f32);
             }
         }
-        FeatureMap { side, channels, lighting }
+        FeatureMap { side, channels, lighting, trail_roughness }
     }
 
     /// The `(CHANNELS, g, g)` crop whose cell `(0, 0)` is scene cell `(r0, c0)`, row-major.
@@ -210,7 +217,7 @@ mod tests {
         let terrain = Terrain::generate(&mut stream(2, "terrain", 0), side, &c.terrain);
         let net = TrailNetwork::generate(&mut stream(2, "trails", 0), side as f64, 1.0, &c.trails);
         let cover = CoverMap::generate(&mut stream(2, "cover", 0), side, &net, &c.cover, &c.classes);
-        let f = FeatureMap::measure(&mut stream(2, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor);
+        let f = FeatureMap::measure(&mut stream(2, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, 1.0);
         let mean = |ch: usize, pick: &dyn Fn(Cover) -> bool| {
             let v: Vec<f64> =
                 (0..side * side).filter(|&k| pick(cover.class[k])).map(|k| f.channels[ch][k] as f64).collect();
@@ -233,5 +240,34 @@ mod tests {
         let crop = f.crop(10, 20, 8);
         assert_eq!(crop.len(), 5 * 64);
         assert_eq!(crop[(3 * 8 + 2) * 8 + 5], f.channels[3][12 * side + 25]);
+    }
+
+    #[test]
+    fn trail_roughness_scales_the_trail_surface_alone() {
+        let c = GeneratorConfig::default();
+        let side = 120;
+        let terrain = Terrain::generate(&mut stream(4, "terrain", 0), side, &c.terrain);
+        let net = TrailNetwork::generate(&mut stream(4, "trails", 0), side as f64, 0.4, &c.trails);
+        let cover = CoverMap::generate(&mut stream(4, "cover", 0), side, &net, &c.cover, &c.classes);
+        let measure = |f| FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, f);
+        let (smooth, rough) = (measure(0.5), measure(3.0));
+        // Every draw is the same: the roughness term of an unworn trail cell is 6× as large,
+        // and every other cell (unworn, not trail) and channel is unchanged.
+        let floor = |k: usize| (terrain.slope_sq(k / side, k % side) / 12.0 + c.sensor.variance_floor) as f32;
+        let mut trail_cells = 0;
+        for k in 0..side * side {
+            let (a, b) = (smooth.channels[1][k], rough.channels[1][k]);
+            if cover.class[k] == Cover::Trail && cover.wear[k] == 0.0 {
+                trail_cells += 1;
+                let ratio = (b - floor(k)) / (a - floor(k));
+                assert!((ratio - 6.0).abs() < 1e-2 * 6.0, "cell {k}: roughness ratio {ratio}");
+            } else if cover.class[k] != Cover::Trail && cover.wear[k] == 0.0 {
+                assert_eq!(a, b, "cell {k} is not trail");
+            }
+            for ch in [0, 2, 3, 4] {
+                assert_eq!(smooth.channels[ch][k], rough.channels[ch][k]);
+            }
+        }
+        assert!(trail_cells > 200, "{trail_cells} trail cells");
     }
 }
