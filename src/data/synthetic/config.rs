@@ -450,7 +450,7 @@ pub struct SensorConfig {
     /// ×4 (0.0055 and 0.022 m²) while one trail roughness puts every scene's between 0.010
     /// and 0.014 (`kinirl dataset-stats --compare-real`); [0.25, 3] spans the real pair, but
     /// it changed neither the realism judge nor the transfer check beyond their noise (the
-    /// difference is about 0.01 sd of the normalised channel), so it is not the default.
+    /// difference is under 0.01 sd of the normalised channel), so it is not the default.
     pub trail_roughness: Span,
 }
 
