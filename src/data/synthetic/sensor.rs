@@ -111,6 +111,7 @@ impl FeatureMap {
             lighting.brightness * (1.0 - lighting.temperature),
         ];
         let trail_rgb = classes.trail.rgb;
+        let trail_median = classes.trail.variance_median * trail_roughness;
         let mut channels: [Vec<f32>; CHANNELS] = std::array::from_fn(|_| Vec::with_capacity(n));
         let mut surface: [Vec<f64>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
         for (k, &coherent) in coherent.iter().enumerate() {
@@ -122,7 +123,6 @@ impl FeatureMap {
             let log_noise = rho * coherent + (1.0 - rho * rho).sqrt() * normal();
             // Worn ground (see `crossings`) is as much smoother as it is worn.
             let wear = cover.wear[k];
-            let trail_median = classes.trail.variance_median * trail_roughness;
             let own_median = if class == Cover::Trail { trail_median } else { p.variance_median };
             let median = own_median.powf(1.0 - wear) * trail_median.powf(wear);
             let roughness = median * (p.variance_log_sd * log_noise).exp();
@@ -210,13 +210,20 @@ mod tests {
     use crate::data::synthetic::trails::TrailNetwork;
     use crate::rng::stream;
 
+    /// The default configuration and the terrain and cover of a `side`² scene drawn from
+    /// `seed`, its trails at site orientation `site` (rad).
+    fn scene(seed: u64, side: usize, site: f64) -> (GeneratorConfig, Terrain, CoverMap) {
+        let c = GeneratorConfig::default();
+        let terrain = Terrain::generate(&mut stream(seed, "terrain", 0), side, &c.terrain);
+        let net = TrailNetwork::generate(&mut stream(seed, "trails", 0), side as f64, site, &c.trails);
+        let cover = CoverMap::generate(&mut stream(seed, "cover", 0), side, &net, &c.cover, &c.classes);
+        (c, terrain, cover)
+    }
+
     #[test]
     fn channels_are_in_range_and_trails_are_bright_and_smooth() {
-        let c = GeneratorConfig::default();
         let side = 160;
-        let terrain = Terrain::generate(&mut stream(2, "terrain", 0), side, &c.terrain);
-        let net = TrailNetwork::generate(&mut stream(2, "trails", 0), side as f64, 1.0, &c.trails);
-        let cover = CoverMap::generate(&mut stream(2, "cover", 0), side, &net, &c.cover, &c.classes);
+        let (c, terrain, cover) = scene(2, side, 1.0);
         let f = FeatureMap::measure(&mut stream(2, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, 1.0);
         let mean = |ch: usize, pick: &dyn Fn(Cover) -> bool| {
             let v: Vec<f64> =
@@ -244,11 +251,8 @@ mod tests {
 
     #[test]
     fn trail_roughness_scales_the_trail_surface_alone() {
-        let c = GeneratorConfig::default();
         let side = 120;
-        let terrain = Terrain::generate(&mut stream(4, "terrain", 0), side, &c.terrain);
-        let net = TrailNetwork::generate(&mut stream(4, "trails", 0), side as f64, 0.4, &c.trails);
-        let cover = CoverMap::generate(&mut stream(4, "cover", 0), side, &net, &c.cover, &c.classes);
+        let (c, terrain, cover) = scene(4, side, 0.4);
         let measure = |f| FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, f);
         let (smooth, rough) = (measure(0.5), measure(3.0));
         // Every draw is the same: the roughness term of an unworn trail cell is 6× as large,
