@@ -15,7 +15,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Mutex;
 
 /// Blocks smaller than this are not cached.
-pub const MIN_CACHED: usize = 1 << 15;
+pub const MIN_CACHED: usize = 1 << 14;
 /// Upper bound on the bytes held in the cache.
 pub const MAX_CACHED: usize = 4 << 30;
 const SLOTS: usize = 1024;

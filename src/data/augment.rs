@@ -14,6 +14,10 @@
 //!
 //! Either way a future path that leaves the grid is cut at its first cell outside, and the
 //! past keeps its part inside that ends next to the vehicle.
+//!
+//! The default is no rotation, as the authors trained: their `OffroadLoader` imports
+//! scikit-image's `rotate` but never calls it, and their `train.py` rotates nothing either.
+//! Rotation is this project's option (its effect is in the README's ablations).
 
 use super::sample::{Sample, TimedPath};
 use crate::error::{Error, Result};

@@ -106,33 +106,25 @@ impl Policy {
                 format!("β·Q is {} at cell {:?} (reward or value not finite)", next_term[s], grid.cell(s)),
             ));
         }
-        // Row by row: the four shifted rows of β·Q are the logits, normalised in place.
+        // The logits are β·Q of the four neighbours: the rows of `next_term` shifted by one
+        // column either way, and the rows below and above (moves off the grid stay put).
         let (n, c) = (grid.len(), grid.cols);
-        let mut log_prob: [Vec<f64>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; n]);
-        let mut prob: [Vec<f32>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; n]);
+        let mut log_prob: [Vec<f64>; N_ACTIONS] = std::array::from_fn(|_| Vec::with_capacity(n));
         for x in 0..grid.rows {
             let row = &next_term[x * c..(x + 1) * c];
-            let above = if x + 1 < grid.rows { &next_term[(x + 1) * c..(x + 2) * c] } else { row };
-            let below = if x > 0 { &next_term[(x - 1) * c..x * c] } else { row };
+            let [right, up, left, down] = &mut log_prob;
+            right.extend_from_slice(&row[1..]);
+            right.push(row[c - 1]);
+            up.extend_from_slice(if x + 1 < grid.rows { &next_term[(x + 1) * c..(x + 2) * c] } else { row });
+            left.push(row[0]);
+            left.extend_from_slice(&row[..c - 1]);
+            down.extend_from_slice(if x > 0 { &next_term[(x - 1) * c..x * c] } else { row });
+        }
+        let mut prob: [Vec<f32>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; n]);
+        {
             let [l0, l1, l2, l3] = &mut log_prob;
-            let (right, up, left, down) = (
-                &mut l0[x * c..(x + 1) * c],
-                &mut l1[x * c..(x + 1) * c],
-                &mut l2[x * c..(x + 1) * c],
-                &mut l3[x * c..(x + 1) * c],
-            );
-            right[..c - 1].copy_from_slice(&row[1..]);
-            right[c - 1] = row[c - 1];
-            left[1..].copy_from_slice(&row[..c - 1]);
-            left[0] = row[0];
-            up.copy_from_slice(above);
-            down.copy_from_slice(below);
             let [p0, p1, p2, p3] = &mut prob;
-            let at = x * c..(x + 1) * c;
-            normalise(
-                [right, up, left, down],
-                [&mut p0[at.clone()], &mut p1[at.clone()], &mut p2[at.clone()], &mut p3[at]],
-            );
+            normalise([l0, l1, l2, l3], [p0, p1, p2, p3]);
         }
         Ok(Policy { grid, prob, log_prob })
     }

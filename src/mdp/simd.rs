@@ -11,24 +11,6 @@ pub fn fmax(a: f64, b: f64) -> f64 {
     }
 }
 
-/// Largest `|a − b|`, over 32 independent lanes (four vectors, so that no step waits on the
-/// previous one) so that it vectorises.
-#[inline(always)]
-pub fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
-    const L: usize = 32;
-    let mut lanes = [0.0f64; L];
-    let (ca, cb) = (a.chunks_exact(L), b.chunks_exact(L));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        let (x, y): (&[f64; L], &[f64; L]) = (x.try_into().expect("L values"), y.try_into().expect("L values"));
-        for l in 0..L {
-            lanes[l] = fmax(lanes[l], (x[l] - y[l]).abs());
-        }
-    }
-    let tail = ra.iter().zip(rb).fold(0.0, |m, (x, y)| fmax(m, (x - y).abs()));
-    lanes.iter().fold(tail, |m, &v| fmax(m, v))
-}
-
 /// `Σ c[k] xᵏ` by Estrin's scheme: pairs `c[2j] + c[2j+1]·x`, then pairs of those with `x²`,
 /// and so on. Its dependency chains are `log₂` of the degree long instead of Horner's degree,
 /// so the vector units are not left waiting on one long chain per value.
@@ -143,13 +125,5 @@ mod tests {
         }
         assert!(worst < 1e-15, "worst error {worst:e}");
         assert_eq!(ln(1.0), 0.0);
-    }
-
-    #[test]
-    fn lane_reductions_match_scalar_ones() {
-        let a: Vec<f64> = (0..91).map(|i| (i as f64 * 0.7).sin()).collect();
-        let b: Vec<f64> = (0..91).map(|i| (i as f64 * 0.3).cos()).collect();
-        let want = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
-        assert_eq!(max_abs_diff(&a, &b), want);
     }
 }

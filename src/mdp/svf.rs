@@ -3,8 +3,9 @@
 //! Expected SVF: `D₀ = δ(start)`, `D_{t+1}(s') = Σ_{s,a: T(s,a) = s'} D_t(s) · π(a|s)`, and
 //! `E[SVF] = Σ_{t=0}^{T−1} D_t` over a horizon of `T` time steps (`T − 1` propagations), as the
 //! authors' `find_svf` with `T = len(future path)`. Its total mass is exactly `T`. Mass can only
-//! spread one cell per step, so propagation `t` is restricted to the diamond of cells within
-//! Manhattan distance `t` of the start.
+//! spread one cell per step, so each propagation is restricted, row by row, to the cells next
+//! to those that hold mass; with the paper's β = 20 most probabilities are exactly zero (or
+//! their mass is flushed, below), and the mass stays in a narrow band.
 //!
 //! The propagation runs in single precision (as the policy's probabilities are stored), and
 //! masses below [`FLUSH`] are set to zero after each step: far from the likely paths the mass
@@ -41,14 +42,44 @@ pub fn expected_svf_seq(policies: &[Policy], start: Cell, horizon: usize) -> Res
     }
     d[g.index(start)] = 1.0;
     svf[g.index(start)] = 1.0;
-    let start = (start.0 as usize, start.1 as usize);
+    let (sx, sy) = (start.0 as usize, start.1 as usize);
+    // Per row, the columns `lo ..= hi` that hold mass in `d` and in `next` (none: lo > hi).
+    let (mut held, mut stale) = (vec![NONE; g.rows], vec![NONE; g.rows]);
+    held[sx] = (sy, sy);
+    let mut to = vec![NONE; g.rows];
     for t in 1..horizon {
+        // Mass moves one cell per step: row x can receive it from rows x − 1 and x + 1 in the
+        // same columns, and from its own row one column either way.
+        let mut any = false;
+        for (x, span) in to.iter_mut().enumerate() {
+            let (lo, hi) = held[x];
+            let mut s = if lo <= hi { (lo.saturating_sub(1), (hi + 1).min(g.cols - 1)) } else { NONE };
+            for n in [x.wrapping_sub(1), x + 1] {
+                if let Some(&(lo, hi)) = held.get(n) {
+                    s = (s.0.min(lo), s.1.max(hi));
+                }
+            }
+            any |= s.0 <= s.1;
+            *span = s;
+        }
+        if !any {
+            break;
+        }
+        for (x, &(lo, hi)) in stale.iter().enumerate() {
+            if lo <= hi {
+                next[x * g.cols + lo..=x * g.cols + hi].fill(0.0);
+            }
+        }
         let policy = &policies[(t - 1).min(policies.len() - 1)];
-        propagate(&d, &mut next, &mut svf, policy, start, t);
+        propagate(&d, &mut next, &mut svf, policy, &to, &mut stale);
+        std::mem::swap(&mut held, &mut stale);
         std::mem::swap(&mut d, &mut next);
     }
     Ok(svf.into_iter().map(f64::from).collect())
 }
+
+/// An empty span of columns.
+const NONE: (usize, usize) = (usize::MAX, 0);
 
 /// Lanes of the propagation kernel (one AVX-512 register of f32).
 const LANES: usize = 16;
@@ -94,18 +125,21 @@ fn border_cell(d: &[f32], policy: &Policy, x: usize, y: usize) -> f32 {
 }
 
 simd_dispatch! {
-    /// Propagation `t` in "pull" form: every cell within Manhattan distance `t` of `start` gets
+    /// One propagation in "pull" form: every cell of row `x` in columns `to[x]` gets
     /// `next(s') = Σ_{(s, a) → s'} d(s) π(a|s)` — from its four neighbours, plus the moves that
-    /// stay put at the border — and `svf += next` there. Every cell of the diamond is assigned,
-    /// so `next` needs no clearing (outside it, it is still zero: the diamonds only grow).
-    fn propagate(d: &[f32], next: &mut [f32], svf: &mut [f32], policy: &Policy, start: (usize, usize), t: usize) -> () {
+    /// stay put at the border — and `svf += next` there. `to` holds every cell that can
+    /// receive mass from `d`; the caller keeps `next` zero elsewhere. Writes the columns of
+    /// each row of `next` that hold mass into `held`.
+    fn propagate(d: &[f32], next: &mut [f32], svf: &mut [f32], policy: &Policy, to: &[(usize, usize)], held: &mut [(usize, usize)]) -> () {
         let g = policy.grid;
         let (rows, cols) = (g.rows, g.cols);
         let [right, up, left, down] = &policy.prob;
-        let (sx, sy) = start;
-        for x in sx.saturating_sub(t)..=(sx + t).min(rows - 1) {
-            let w = t - x.abs_diff(sx);
-            let (y0, y1) = (sy.saturating_sub(w), (sy + w).min(cols - 1));
+        for x in 0..rows {
+            let (y0, y1) = to[x];
+            if y0 > y1 {
+                held[x] = NONE;
+                continue;
+            }
             let row = x * cols;
             // A border cell: from its on-grid neighbours, plus the moves that stay put.
             let cell = |y: usize| -> f32 { border_cell(d, policy, x, y) };
@@ -115,8 +149,8 @@ simd_dispatch! {
             if x > 0 && x + 1 < rows && lo < hi && cols >= LANES + 2 {
                 // Whole vectors from `lo`; one that would pass the last interior column is
                 // moved back, and its lanes that an earlier vector covered (same `next`, so
-                // stored again harmlessly) are not added to `svf` twice. Lanes past `hi` lie
-                // outside the diamond, so they pull zero mass.
+                // stored again harmlessly) are not added to `svf` twice. Lanes outside `to[x]`
+                // pull zero mass, and `next` is zero there already.
                 let ld = |v: &[f32], at: usize| -> [f32; LANES] { v[at..at + LANES].try_into().expect("LANES values") };
                 for start in (lo..hi).step_by(LANES) {
                     let at = start.min(cols - 1 - LANES);
@@ -146,6 +180,11 @@ simd_dispatch! {
                     svf[row + y] += v;
                 }
             }
+            let seg = &next[row + y0..=row + y1];
+            held[x] = match (seg.iter().position(|&v| v != 0.0), seg.iter().rposition(|&v| v != 0.0)) {
+                (Some(a), Some(b)) => (y0 + a, y0 + b),
+                _ => NONE,
+            };
         }
     }
 }
@@ -166,8 +205,11 @@ pub fn demo_svf(grid: Grid, path: &[Cell]) -> Result<Vec<f64>> {
 mod tests {
     use super::*;
 
-    fn skewed_policy(g: Grid) -> Policy {
-        let logit = std::array::from_fn(|a| (0..g.len()).map(|s| ((s * (a + 3)) % 5) as f64 * 0.7).collect());
+    /// Logits `scale · ((s · (a + 3)) mod 5)`: a spread-out policy at scale 0.7; at 150 most
+    /// probabilities are exactly zero, so the mass runs in narrow bands with empty rows
+    /// between (the restriction of each propagation to the cells next to the mass).
+    fn skewed_policy(g: Grid, scale: f64) -> Policy {
+        let logit = std::array::from_fn(|a| (0..g.len()).map(|s| ((s * (a + 3)) % 5) as f64 * scale).collect());
         Policy::from_logits(g, logit).unwrap()
     }
 
@@ -200,12 +242,14 @@ mod tests {
             (Grid { rows: 20, cols: 19 }, vec![((10, 9), 30), ((19, 18), 12)]),
         ];
         for (g, starts) in cases {
-            mass_and_direct(g, &starts);
+            for scale in [0.7, 150.0] {
+                mass_and_direct(g, &starts, scale);
+            }
         }
     }
 
-    fn mass_and_direct(g: Grid, starts: &[(Cell, usize)]) {
-        let p = skewed_policy(g);
+    fn mass_and_direct(g: Grid, starts: &[(Cell, usize)], scale: f64) {
+        let p = skewed_policy(g, scale);
         for &(start, horizon) in starts {
             let svf = expected_svf(&p, start, horizon).unwrap();
             let mass: f64 = svf.iter().sum();

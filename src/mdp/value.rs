@@ -17,7 +17,7 @@
 //! `max_iterations` sweeps; the result says which.
 
 use super::grid::Grid;
-use super::simd::{exp, fmax, max_abs_diff};
+use super::simd::{exp, fmax};
 use crate::error::{Error, Result};
 use crate::simd::simd_dispatch;
 use serde::{Deserialize, Serialize};
@@ -132,49 +132,69 @@ simd_dispatch! {
     /// cells that repeat the edge values — which is exactly "a move off the grid stays put" —
     /// so every sweep is one long shifted-buffer update over all rows at once, ghost columns
     /// included (their values are garbage until they are reset to the edges), with no edge
-    /// cases. The largest change is then taken over the same range: a ghost cell's change
-    /// equals its edge cell's. Returns the values, the sweeps done and the last residual.
+    /// cases. The largest change is taken in the same loop, over the cells of the grid (a
+    /// ghost cell's reward is NaN, which marks it). Returns the values, the sweeps done and
+    /// the last residual.
     #[allow(clippy::too_many_arguments)]
     fn sync_iterate(reward: &[f64], g: Grid, gamma: f64, backup: Backup, bg: f64, tolerance: f64, max_iterations: usize) -> (Vec<f64>, usize, f64) {
         let (rows, c) = (g.rows, g.cols);
-        let w = c + 2;
-        let mut a = vec![0.0; (rows + 2) * w];
+        // Rows padded to whole 64-byte lines, which start on a line: a vector's loads then
+        // split across lines only for the left and right neighbours.
+        let w = (c + 2).next_multiple_of(8);
+        let n = (rows + 2) * w;
+        let view = |v: &[f64]| v.as_ptr().align_offset(64).min(8);
+        let mut a = vec![0.0; n + 8];
         let mut b = a.clone();
-        let mut r = a.clone();
+        let mut r = vec![f64::NAN; n + 8];
+        let o = view(&r);
         for x in 0..rows {
-            r[(x + 1) * w + 1..(x + 1) * w + 1 + c].copy_from_slice(&reward[x * c..(x + 1) * c]);
+            r[o + (x + 1) * w + 1..o + (x + 1) * w + 1 + c].copy_from_slice(&reward[x * c..(x + 1) * c]);
         }
+        let r = &r[o..o + n];
         // Rows 1 ..= rows of the buffer, ghost columns included.
         let (lo, hi) = (w, (rows + 1) * w);
         let (mut iterations, mut residual) = (0, f64::INFINITY);
         while iterations < max_iterations && residual > tolerance {
             iterations += 1;
+            let (oa, ob) = (view(&a), view(&b));
             {
+                let (a, b) = (&a[oa..oa + n], &mut b[ob..ob + n]);
                 let (right, left, up, down) = (&a[lo + 1..hi + 1], &a[lo - 1..hi - 1], &a[lo + w..hi + w], &a[lo - w..hi - w]);
-                let (r, out) = (&r[lo..hi], &mut b[lo..hi]);
+                let (r, old, out) = (&r[lo..hi], &a[lo..hi], &mut b[lo..hi]);
+                // The largest change, as the largest bit pattern of |change|: for non-negative
+                // floats the integer order is the numeric one, and an integer maximum
+                // vectorises (a float one does not, without reassociation). A ghost or
+                // padding cell's change is NaN (its reward is NaN) and is skipped.
+                let mut largest = 0i64;
+                let mut change = |i: usize, v: f64| {
+                    let d = (v - old[i]).abs();
+                    largest = largest.max(if d.is_nan() { 0 } else { d.to_bits() as i64 });
+                    out[i] = v;
+                };
                 match backup {
                     Backup::Authors => {
                         for i in 0..hi - lo {
-                            out[i] = r[i] + gamma * fmax(fmax(right[i], up[i]), fmax(left[i], down[i]));
+                            change(i, r[i] + gamma * fmax(fmax(right[i], up[i]), fmax(left[i], down[i])));
                         }
                     }
                     Backup::Soft => {
                         for i in 0..hi - lo {
-                            out[i] = r[i] + gamma * combine([right[i], up[i], left[i], down[i]], backup, bg);
+                            change(i, r[i] + gamma * combine([right[i], up[i], left[i], down[i]], backup, bg));
                         }
                     }
                 }
+                residual = f64::from_bits(largest as u64);
+                // Ghost columns and rows repeat the edge cells.
+                for x in 1..=rows {
+                    b[x * w] = b[x * w + 1];
+                    b[x * w + c + 1] = b[x * w + c];
+                }
+                b.copy_within(w..2 * w, 0);
+                b.copy_within(rows * w..(rows + 1) * w, (rows + 1) * w);
             }
-            // Ghost columns and rows repeat the edge cells.
-            for x in 1..=rows {
-                b[x * w] = b[x * w + 1];
-                b[x * w + c + 1] = b[x * w + c];
-            }
-            b.copy_within(w..2 * w, 0);
-            b.copy_within(rows * w..(rows + 1) * w, (rows + 1) * w);
-            residual = max_abs_diff(&b[lo..hi], &a[lo..hi]);
             std::mem::swap(&mut a, &mut b);
         }
+        let a = &a[view(&a)..];
         let value = (0..rows).flat_map(|x| a[(x + 1) * w + 1..(x + 1) * w + 1 + c].iter().copied()).collect();
         (value, iterations, residual)
     }
