@@ -419,12 +419,14 @@ mod tests {
     }
 
     /// Earlier traffic wore tracks where drivers cross clearings: the vehicle, on an arc, drives
-    /// over worn ground (or the trail it is leaving) almost everywhere, and the tracks cover a
-    /// small share of the clearings' area.
+    /// over worn ground (or the trail it is leaving) almost everywhere — near the track's
+    /// middle, not at its faint edge: the wear under it is most of the wear within 3 cells —
+    /// and the tracks cover a small share of the clearings' area.
     #[test]
     fn clearing_crossings_drive_on_worn_tracks() {
         let config = GeneratorConfig::default();
         let (mut on, mut arc, mut worn, mut clearing) = (0usize, 0usize, 0usize, 0usize);
+        let mut relative = Vec::new();
         for seed in 0..4 {
             let run = run(&config, seed, 0).unwrap();
             let side = run.world.side;
@@ -435,16 +437,28 @@ mod tests {
                 for t in &r.ticks {
                     if r.path[t.progress].mode == Mode::Arc {
                         arc += 1;
-                        let k = t.state.x as usize * side + t.state.y as usize;
+                        let (x, y) = (t.state.x as usize, t.state.y as usize);
+                        let k = x * side + y;
                         // Tracks start on the trail (which wear does not mark).
                         on += usize::from(cover.wear[k] > 0.0 || cover.class[k] == Cover::Trail);
+                        if cover.class[k] != Cover::Trail {
+                            let near = |v: usize| v.saturating_sub(3)..=(v + 3).min(side - 1);
+                            let most = near(x).flat_map(|i| near(y).map(move |j| i * side + j)).map(|j| cover.wear[j]);
+                            relative.push(cover.wear[k] / most.fold(f64::MIN_POSITIVE, f64::max));
+                        }
                     }
                 }
             }
         }
         let (share, area) = (on as f64 / arc as f64, worn as f64 / clearing as f64);
-        eprintln!("{arc} ticks on arcs, {share:.3} on worn ground or trail; tracks cover {area:.3} of the clearings");
+        relative.sort_by(f64::total_cmp);
+        let median = relative[relative.len() / 2];
+        eprintln!(
+            "{arc} ticks on arcs, {share:.3} on worn ground or trail, median wear {median:.2} of the most nearby; \
+             tracks cover {area:.3} of the clearings"
+        );
         assert!(arc > 100 && share > 0.9, "{share}");
+        assert!(median > 0.7, "{median}");
         assert!(area < 0.5, "{area}");
     }
 }
