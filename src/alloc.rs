@@ -14,7 +14,9 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Mutex;
 
-/// Blocks smaller than this are not cached.
+/// Blocks smaller than this are not cached. 16 KiB takes in the MDP's 80 × 80 single-precision
+/// maps (25 KiB), which the system allocator otherwise returned to the kernel on free, so that
+/// every sample page-faulted on them again.
 pub const MIN_CACHED: usize = 1 << 14;
 /// Upper bound on the bytes held in the cache.
 pub const MAX_CACHED: usize = 4 << 30;
