@@ -43,15 +43,23 @@ pub fn expected_svf_seq(policies: &[Policy], start: Cell, horizon: usize) -> Res
     d[g.index(start)] = 1.0;
     svf[g.index(start)] = 1.0;
     let (sx, sy) = (start.0 as usize, start.1 as usize);
-    // Per row, the columns `lo ..= hi` that hold mass in `d` and in `next` (none: lo > hi).
+    // Per row, the columns `lo ..= hi` that hold mass in `d` and in `next` (none: lo > hi), and
+    // the rows `(first, last)` outside which every row's span is empty.
     let (mut held, mut stale) = (vec![NONE; g.rows], vec![NONE; g.rows]);
     held[sx] = (sy, sy);
+    let (mut held_rows, mut stale_rows) = ((sx, sx), NONE);
     let mut to = vec![NONE; g.rows];
     for t in 1..horizon {
+        if held_rows.0 > held_rows.1 {
+            break;
+        }
         // Mass moves one cell per step: row x can receive it from rows x − 1 and x + 1 in the
-        // same columns, and from its own row one column either way.
-        let mut any = false;
-        for (x, span) in to.iter_mut().enumerate() {
+        // same columns, and from its own row one column either way. The cells of `next` that
+        // still hold mass from two steps ago are updated as well (to zero, if nothing reaches
+        // them), which keeps `next` zero outside the cells updated.
+        let rows =
+            (held_rows.0.saturating_sub(1).min(stale_rows.0), (held_rows.1 + 1).min(g.rows - 1).max(stale_rows.1));
+        for x in rows.0..=rows.1 {
             let (lo, hi) = held[x];
             let mut s = if lo <= hi { (lo.saturating_sub(1), (hi + 1).min(g.cols - 1)) } else { NONE };
             for n in [x.wrapping_sub(1), x + 1] {
@@ -59,20 +67,16 @@ pub fn expected_svf_seq(policies: &[Policy], start: Cell, horizon: usize) -> Res
                     s = (s.0.min(lo), s.1.max(hi));
                 }
             }
-            any |= s.0 <= s.1;
-            *span = s;
-        }
-        if !any {
-            break;
-        }
-        for (x, &(lo, hi)) in stale.iter().enumerate() {
-            if lo <= hi {
-                next[x * g.cols + lo..=x * g.cols + hi].fill(0.0);
-            }
+            to[x] = (s.0.min(stale[x].0), s.1.max(stale[x].1));
         }
         let policy = &policies[(t - 1).min(policies.len() - 1)];
-        propagate(&d, &mut next, &mut svf, policy, &to, &mut stale);
+        propagate(&d, &mut next, &mut svf, policy, &to, rows, &mut stale);
+        stale_rows = match (rows.0..=rows.1).find(|&x| stale[x].0 <= stale[x].1) {
+            Some(first) => (first, (rows.0..=rows.1).rev().find(|&x| stale[x].0 <= stale[x].1).expect("found above")),
+            None => NONE,
+        };
         std::mem::swap(&mut held, &mut stale);
+        std::mem::swap(&mut held_rows, &mut stale_rows);
         std::mem::swap(&mut d, &mut next);
     }
     Ok(svf.into_iter().map(f64::from).collect())
@@ -127,14 +131,15 @@ fn border_cell(d: &[f32], policy: &Policy, x: usize, y: usize) -> f32 {
 simd_dispatch! {
     /// One propagation in "pull" form: every cell of row `x` in columns `to[x]` gets
     /// `next(s') = Σ_{(s, a) → s'} d(s) π(a|s)` — from its four neighbours, plus the moves that
-    /// stay put at the border — and `svf += next` there. `to` holds every cell that can
-    /// receive mass from `d`; the caller keeps `next` zero elsewhere. Writes the columns of
-    /// each row of `next` that hold mass into `held`.
-    fn propagate(d: &[f32], next: &mut [f32], svf: &mut [f32], policy: &Policy, to: &[(usize, usize)], held: &mut [(usize, usize)]) -> () {
+    /// stay put at the border — and `svf += next` there. `to` holds, for the rows
+    /// `first ..= last`, every cell that can receive mass from `d`; the caller keeps `next` zero
+    /// elsewhere. Writes the columns of each of those rows of `next` that hold mass into `held`.
+    fn propagate(d: &[f32], next: &mut [f32], svf: &mut [f32], policy: &Policy, to: &[(usize, usize)], rows: (usize, usize), held: &mut [(usize, usize)]) -> () {
         let g = policy.grid;
-        let (rows, cols) = (g.rows, g.cols);
+        let ((first, last), cols) = (rows, g.cols);
+        let rows = g.rows;
         let [right, up, left, down] = &policy.prob;
-        for x in 0..rows {
+        for x in first..=last {
             let (y0, y1) = to[x];
             if y0 > y1 {
                 held[x] = NONE;
