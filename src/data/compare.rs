@@ -278,10 +278,13 @@ fn band(section: &[f64], from: i64, half: f64) -> (i64, i64) {
 
 /// Where the path runs across the bright band it follows: at every one of its cross-sections
 /// whose path cell is at least `half` bright, the distance from the path to the middle of the band of
-/// cells at least `half` bright around it, in m and as a share of the band's half width;
-/// the medians over those cross-sections (NaN when there are none).
-fn line_across_band(lum: &[f64], sections: &[CrossSection], rows: usize, cols: usize, half: f64) -> (f64, f64) {
-    let (mut metres, mut share) = (Vec::new(), Vec::new());
+/// cells at least `half` bright around it, in m, as a share of the band's half width, and as a
+/// signed share (positive: the band's middle lies on the side of the cross-section's normal,
+/// which is to the left of the direction of travel in a figure drawn with rows downwards);
+/// the medians over those cross-sections, and the spread of the signed share along the path
+/// (75th − 25th percentile: how far the path swings across the band). NaN when there are none.
+fn line_across_band(lum: &[f64], sections: &[CrossSection], rows: usize, cols: usize, half: f64) -> [f64; 4] {
+    let (mut metres, mut share, mut signed) = (Vec::new(), Vec::new(), Vec::new());
     for cs in sections {
         let s = section(lum, rows, cols, cs);
         if s[PROFILE_HALF_M as usize] >= half {
@@ -289,9 +292,15 @@ fn line_across_band(lum: &[f64], sections: &[CrossSection], rows: usize, cols: u
             let off = (lo + hi) as f64 / 2.0;
             metres.push(off.abs());
             share.push(off.abs() / ((hi - lo + 1) as f64 / 2.0));
+            signed.push(off / ((hi - lo + 1) as f64 / 2.0));
         }
     }
-    (quantile(&metres, 0.5), quantile(&share, 0.5))
+    [
+        quantile(&metres, 0.5),
+        quantile(&share, 0.5),
+        quantile(&signed, 0.5),
+        quantile(&signed, 0.75) - quantile(&signed, 0.25),
+    ]
 }
 
 /// Normalised autocorrelation of a plane along rows and columns at lags `0 ..= MAX_LAG`.
@@ -430,13 +439,12 @@ fn measure(s: &Sample) -> Measured {
     let width = if peak > lum_base { (hi - lo + 1) as f64 } else { 0.0 };
     push("across the path", "trail width (luminance FWHM), m".into(), width);
     push("across the path", "trail brightness above surroundings (luminance)".into(), peak - lum_base);
-    let (line_m, line_share) = if peak > lum_base {
-        line_across_band(&planes[lum], &sections, rows, cols, half)
-    } else {
-        (f64::NAN, f64::NAN)
-    };
+    let [line_m, line_share, line_side, line_swing] =
+        if peak > lum_base { line_across_band(&planes[lum], &sections, rows, cols, half) } else { [f64::NAN; 4] };
     push("across the path", "path's distance from the band's middle (median), m".into(), line_m);
     push("across the path", "that distance as a share of the band's half width".into(), line_share);
+    push("across the path", "the band's middle, signed share (+: left of travel as drawn)".into(), line_side);
+    push("across the path", "its spread along the path (75th − 25th percentile)".into(), line_swing);
     push("across the path", "height corridor depth (surroundings − path), m".into(), baseline(0) - at(0, 0));
     push("across the path", "variance at the path, m²".into(), at(1, 0));
     push(
@@ -777,6 +785,12 @@ mod tests {
         let side = measure(&trail_sample_on(9, 42));
         assert_eq!(value(&side, "path's distance"), 2.0);
         assert!((value(&side, "that distance") - 2.0 / 4.5).abs() < 1e-12);
+        // Travelling along increasing columns, the middle (row 40) is to the left of a path on
+        // row 42 and to the right of one on row 38; a straight path does not swing.
+        assert!((value(&side, "the band's middle, signed") - 2.0 / 4.5).abs() < 1e-12);
+        let other = measure(&trail_sample_on(9, 38));
+        assert!((value(&other, "the band's middle, signed") + 2.0 / 4.5).abs() < 1e-12);
+        assert_eq!(value(&side, "its spread along the path"), 0.0);
     }
 
     #[test]
