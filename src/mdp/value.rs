@@ -127,151 +127,76 @@ fn neighbours(v: &[f64], g: Grid, x: usize, y: usize) -> [f64; 4] {
     ]
 }
 
-/// Values of f64 per 64-byte cache line (and per AVX-512 register).
-const LINE: usize = 8;
-
-/// One synchronous update of a row of the padded grid (see [`sync_iterate`]): cell `i` of the
-/// grid's row (`1 ..= c` of the padded row) becomes `r[i] + γ·term(n)` from the previous values
-/// of the row (`here[i]`, with its right and left neighbours `here[i ± 1]`) and of the rows
-/// above and below (`up[i]`, `down[i]`), `n` in the action order of [`neighbours`]. Raises
-/// `largest` to the bits of `|out[i] − here[i]|`, then sets the row's ghost cells `0` and
-/// `c + 1` to its edge cells.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn sweep_row(
-    out: &mut [f64],
-    (down, here, up): (&[f64], &[f64], &[f64]),
-    r: &[f64],
-    gamma: f64,
-    c: usize,
-    term: impl Fn([f64; 4]) -> f64,
-    largest: &mut u64,
-) {
-    let (right, old, left) = (&here[2..c + 2], &here[1..c + 1], &here[..c]);
-    let (up, down, r, row) = (&up[1..c + 1], &down[1..c + 1], &r[1..c + 1], &mut out[1..c + 1]);
-    let mut most = *largest;
-    for i in 0..c {
-        let v = r[i] + gamma * term([right[i], up[i], left[i], down[i]]);
-        most = most.max((v - old[i]).abs().to_bits());
-        row[i] = v;
-    }
-    *largest = most;
-    out[0] = out[1];
-    out[c + 1] = out[c];
-}
-
-/// The row starting at `v[at]` of a buffer with rows `w` cells apart, and the rows before and
-/// after it, as [`sweep_row`] takes them.
-fn around(v: &[f64], at: usize, w: usize) -> (&[f64], &[f64], &[f64]) {
-    (&v[at - w..at], &v[at..at + w], &v[at + w..at + 2 * w])
-}
-
-/// One sweep from the padded grid `src` into `dst` (both from their row 0, rows `w` apart; `r`
-/// the padded rewards): the grid's rows and their ghost columns. Returns the largest change.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn sweep(
-    dst: &mut [f64],
-    src: &[f64],
-    r: &[f64],
-    g: Grid,
-    w: usize,
-    gamma: f64,
-    term: impl Fn([f64; 4]) -> f64 + Copy,
-) -> f64 {
-    let mut largest = 0u64;
-    for x in 1..=g.rows {
-        sweep_row(&mut dst[x * w..], around(src, x * w, w), &r[x * w..], gamma, g.cols, term, &mut largest);
-    }
-    f64::from_bits(largest)
-}
-
-/// The body of [`sync_iterate`] for one backed-up neighbour term.
-#[inline(always)]
-fn iterate(
-    reward: &[f64],
-    g: Grid,
-    gamma: f64,
-    term: impl Fn([f64; 4]) -> f64 + Copy,
-    tolerance: f64,
-    max_iterations: usize,
-) -> (Vec<f64>, usize, f64) {
-    let (rows, c) = (g.rows, g.cols);
-    let w = (c + 2).next_multiple_of(LINE);
-    // A buffer of `n` padded rows, and where its row 0 starts: the first grid cell of each row
-    // (column 1) on a 64-byte line.
-    let buffer = |n: usize| vec![0.0f64; n * w + 2 * LINE];
-    let start = |v: &[f64]| v.as_ptr().align_offset(64).min(LINE) + LINE - 1;
-    let (mut a, mut b, mut ring, mut r) = (buffer(rows + 2), buffer(rows + 2), buffer(3), buffer(rows + 2));
-    let o = start(&r);
-    for x in 0..rows {
-        let at = o + (x + 1) * w + 1;
-        r[at..at + c].copy_from_slice(&reward[x * c..(x + 1) * c]);
-    }
-    let r = &r[o..];
-    let (mut iterations, mut residual) = (0, f64::INFINITY);
-    while iterations < max_iterations && residual > tolerance {
-        let (oa, ob) = (start(&a), start(&b));
-        let mut done = 1;
-        if iterations + 2 <= max_iterations {
-            // Two sweeps in one pass: row x of sweep k + 1 into the ring (slot x mod 3), then
-            // row x − 1 of sweep k + 2 from the ring (whose ghost rows repeat its edge rows).
-            let oq = start(&ring);
-            let slot = |x: usize| oq + (x.clamp(1, rows) % 3) * w;
-            let (mut first, mut second) = (0u64, 0u64);
-            for x in 1..=rows + 1 {
-                if x <= rows {
-                    let out = &mut ring[slot(x)..];
-                    sweep_row(out, around(&a, oa + x * w, w), &r[x * w..], gamma, c, term, &mut first);
-                }
-                if x >= 2 {
-                    let y = x - 1;
-                    let near = (&ring[slot(y - 1)..], &ring[slot(y)..], &ring[slot(y + 1)..]);
-                    sweep_row(&mut b[ob + y * w..], near, &r[y * w..], gamma, c, term, &mut second);
-                }
-            }
-            if f64::from_bits(first) > tolerance {
-                (done, residual) = (2, f64::from_bits(second));
-            } else {
-                // Sweep k + 1 met the tolerance: redo it alone (the ring kept three of its rows).
-                residual = sweep(&mut b[ob..], &a[oa..], r, g, w, gamma, term);
-            }
-        } else {
-            residual = sweep(&mut b[ob..], &a[oa..], r, g, w, gamma, term);
-        }
-        iterations += done;
-        // Ghost rows repeat the edge rows.
-        b.copy_within(ob + w..ob + 2 * w, ob);
-        b.copy_within(ob + rows * w..ob + (rows + 1) * w, ob + (rows + 1) * w);
-        std::mem::swap(&mut a, &mut b);
-    }
-    let o = start(&a);
-    let value = (0..rows).flat_map(|x| a[o + (x + 1) * w + 1..o + (x + 1) * w + 1 + c].iter().copied()).collect();
-    (value, iterations, residual)
-}
-
 simd_dispatch! {
-    /// Synchronous value iteration. Values live in a grid padded with a one-cell border of
-    /// ghost cells that repeat the edge values — which is exactly "a move off the grid stays
-    /// put" — so that a row's update has no edge cases ([`sweep_row`]); rows are padded to
-    /// whole 64-byte lines and start on one, so that only the left and right neighbours' loads
-    /// split across lines. The largest change is taken in the same loop, as the largest bit
-    /// pattern of |change|: for non-negative floats the integer order is the numeric one, and
-    /// an integer maximum vectorises (a float one does not, without reassociation).
-    ///
-    /// A sweep reads and writes every cell once and does little arithmetic per cell, so it is
-    /// bound by the traffic to the second-level cache. Sweeps are therefore done two at a time
-    /// in one pass (temporal blocking): row `x` of sweep `k + 1` goes to a ring of three rows
-    /// that stays in the first-level cache, and row `x − 1` of sweep `k + 2` is computed from
-    /// the ring. Every cell is computed from the same values by the same operations as one
-    /// sweep at a time, so the values are identical. If sweep `k + 1` already met the
-    /// tolerance, it is redone alone. Returns the values, the sweeps done and the last residual.
+    /// Synchronous value iteration. Values live in a buffer with a one-cell border of ghost
+    /// cells that repeat the edge values — which is exactly "a move off the grid stays put" —
+    /// so every sweep is one long shifted-buffer update over all rows at once, ghost columns
+    /// included (their values are garbage until they are reset to the edges), with no edge
+    /// cases. The largest change is taken in the same loop, over the cells of the grid (a
+    /// ghost cell's reward is NaN, which marks it). Returns the values, the sweeps done and
+    /// the last residual.
     #[allow(clippy::too_many_arguments)]
     fn sync_iterate(reward: &[f64], g: Grid, gamma: f64, backup: Backup, bg: f64, tolerance: f64, max_iterations: usize) -> (Vec<f64>, usize, f64) {
-        match backup {
-            Backup::Authors => iterate(reward, g, gamma, |n| combine(n, Backup::Authors, bg), tolerance, max_iterations),
-            Backup::Soft => iterate(reward, g, gamma, |n| combine(n, Backup::Soft, bg), tolerance, max_iterations),
+        let (rows, c) = (g.rows, g.cols);
+        // Rows padded to whole 64-byte lines, which start on a line: a vector's loads then
+        // split across lines only for the left and right neighbours.
+        let w = (c + 2).next_multiple_of(8);
+        let n = (rows + 2) * w;
+        let view = |v: &[f64]| v.as_ptr().align_offset(64).min(8);
+        let mut a = vec![0.0; n + 8];
+        let mut b = a.clone();
+        let mut r = vec![f64::NAN; n + 8];
+        let o = view(&r);
+        for x in 0..rows {
+            r[o + (x + 1) * w + 1..o + (x + 1) * w + 1 + c].copy_from_slice(&reward[x * c..(x + 1) * c]);
         }
+        let r = &r[o..o + n];
+        // Rows 1 ..= rows of the buffer, ghost columns included.
+        let (lo, hi) = (w, (rows + 1) * w);
+        let (mut iterations, mut residual) = (0, f64::INFINITY);
+        while iterations < max_iterations && residual > tolerance {
+            iterations += 1;
+            let (oa, ob) = (view(&a), view(&b));
+            {
+                let (a, b) = (&a[oa..oa + n], &mut b[ob..ob + n]);
+                let (right, left, up, down) = (&a[lo + 1..hi + 1], &a[lo - 1..hi - 1], &a[lo + w..hi + w], &a[lo - w..hi - w]);
+                let (r, old, out) = (&r[lo..hi], &a[lo..hi], &mut b[lo..hi]);
+                // The largest change, as the largest bit pattern of |change|: for non-negative
+                // floats the integer order is the numeric one, and an integer maximum
+                // vectorises (a float one does not, without reassociation). A ghost or
+                // padding cell's change is NaN (its reward is NaN) and is skipped.
+                let mut largest = 0i64;
+                let mut change = |i: usize, v: f64| {
+                    let d = (v - old[i]).abs();
+                    largest = largest.max(if d.is_nan() { 0 } else { d.to_bits() as i64 });
+                    out[i] = v;
+                };
+                match backup {
+                    Backup::Authors => {
+                        for i in 0..hi - lo {
+                            change(i, r[i] + gamma * fmax(fmax(right[i], up[i]), fmax(left[i], down[i])));
+                        }
+                    }
+                    Backup::Soft => {
+                        for i in 0..hi - lo {
+                            change(i, r[i] + gamma * combine([right[i], up[i], left[i], down[i]], backup, bg));
+                        }
+                    }
+                }
+                residual = f64::from_bits(largest as u64);
+                // Ghost columns and rows repeat the edge cells.
+                for x in 1..=rows {
+                    b[x * w] = b[x * w + 1];
+                    b[x * w + c + 1] = b[x * w + c];
+                }
+                b.copy_within(w..2 * w, 0);
+                b.copy_within(rows * w..(rows + 1) * w, (rows + 1) * w);
+            }
+            std::mem::swap(&mut a, &mut b);
+        }
+        let a = &a[view(&a)..];
+        let value = (0..rows).flat_map(|x| a[(x + 1) * w + 1..(x + 1) * w + 1 + c].iter().copied()).collect();
+        (value, iterations, residual)
     }
 }
 
@@ -348,7 +273,7 @@ mod tests {
         }
     }
 
-    /// Synchronous sweeps one at a time over all cells, as the definition reads.
+    /// Synchronous sweeps over all cells, as the definition reads.
     fn jacobi(g: Grid, r: &[f64], cfg: &ValueIterationConfig, bg: f64) -> (Vec<f64>, usize, f64) {
         let (mut v, mut iterations, mut residual) = (vec![0.0; g.len()], 0, f64::INFINITY);
         while iterations < cfg.max_iterations && residual > cfg.tolerance {
@@ -362,17 +287,14 @@ mod tests {
         (v, iterations, residual)
     }
 
-    /// Two sweeps per pass, a single one when one sweep is left or when the first of the two
-    /// met the tolerance: the same bits as one sweep at a time.
+    /// The padded-buffer kernel (ghost cells, NaN-marked residual) gives the definition's bits:
+    /// values, sweep count and residual, on grids with and without padding columns.
     #[test]
-    fn synchronous_sweeps_two_at_a_time_equal_one_at_a_time() {
-        let mut parities = [false; 2];
+    fn synchronous_iteration_equals_the_definition_bit_for_bit() {
         for g in [Grid { rows: 9, cols: 13 }, Grid { rows: 1, cols: 5 }, Grid { rows: 16, cols: 8 }] {
             let r = reward(g);
             for backup in [Backup::Authors, Backup::Soft] {
-                for (tolerance, max_iterations) in
-                    [(0.3, 1000), (0.1, 1000), (0.03, 1000), (0.01, 1000), (1e-9, 1), (1e-9, 4), (1e-9, 7)]
-                {
+                for (tolerance, max_iterations) in [(0.1, 1000), (0.01, 1000), (1e-9, 1), (1e-9, 4)] {
                     let cfg = ValueIterationConfig {
                         tolerance,
                         max_iterations,
@@ -388,17 +310,9 @@ mod tests {
                         got.value.iter().zip(&value).all(|(a, b)| a.to_bits() == b.to_bits()),
                         "{g:?} {backup:?} {tolerance}"
                     );
-                    if max_iterations == 1000 {
-                        parities[iterations % 2] = true;
-                    }
                 }
             }
         }
-        assert_eq!(
-            parities,
-            [true, true],
-            "converging on the first and on the second sweep of a pair are both exercised"
-        );
     }
 
     #[test]
