@@ -281,10 +281,11 @@ fn band(section: &[f64], from: i64, half: f64) -> (i64, i64) {
 /// cells at least `half` bright around it, in m, as a share of the band's half width, and as a
 /// signed share (positive: the band's middle lies on the side of the cross-section's normal,
 /// which is to the left of the direction of travel in a figure drawn with rows downwards);
-/// the medians over those cross-sections, and the spread of the signed share along the path
-/// (75th − 25th percentile: how far the path swings across the band). NaN when there are none.
-fn line_across_band(lum: &[f64], sections: &[CrossSection], rows: usize, cols: usize, half: f64) -> [f64; 4] {
-    let (mut metres, mut share, mut signed) = (Vec::new(), Vec::new(), Vec::new());
+/// the medians over those cross-sections; the spread of the signed share along the path
+/// (75th − 25th percentile: how far the path swings across the band) and of the band's width
+/// (how ragged its edges are), in m. NaN when there are none.
+fn line_across_band(lum: &[f64], sections: &[CrossSection], rows: usize, cols: usize, half: f64) -> [f64; 5] {
+    let (mut metres, mut share, mut signed, mut width) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for cs in sections {
         let s = section(lum, rows, cols, cs);
         if s[PROFILE_HALF_M as usize] >= half {
@@ -293,14 +294,11 @@ fn line_across_band(lum: &[f64], sections: &[CrossSection], rows: usize, cols: u
             metres.push(off.abs());
             share.push(off.abs() / ((hi - lo + 1) as f64 / 2.0));
             signed.push(off / ((hi - lo + 1) as f64 / 2.0));
+            width.push((hi - lo + 1) as f64);
         }
     }
-    [
-        quantile(&metres, 0.5),
-        quantile(&share, 0.5),
-        quantile(&signed, 0.5),
-        quantile(&signed, 0.75) - quantile(&signed, 0.25),
-    ]
+    let spread = |v: &[f64]| quantile(v, 0.75) - quantile(v, 0.25);
+    [quantile(&metres, 0.5), quantile(&share, 0.5), quantile(&signed, 0.5), spread(&signed), spread(&width)]
 }
 
 /// Normalised autocorrelation of a plane along rows and columns at lags `0 ..= MAX_LAG`.
@@ -439,12 +437,13 @@ fn measure(s: &Sample) -> Measured {
     let width = if peak > lum_base { (hi - lo + 1) as f64 } else { 0.0 };
     push("across the path", "trail width (luminance FWHM), m".into(), width);
     push("across the path", "trail brightness above surroundings (luminance)".into(), peak - lum_base);
-    let [line_m, line_share, line_side, line_swing] =
-        if peak > lum_base { line_across_band(&planes[lum], &sections, rows, cols, half) } else { [f64::NAN; 4] };
+    let [line_m, line_share, line_side, line_swing, band_spread] =
+        if peak > lum_base { line_across_band(&planes[lum], &sections, rows, cols, half) } else { [f64::NAN; 5] };
     push("across the path", "path's distance from the band's middle (median), m".into(), line_m);
     push("across the path", "that distance as a share of the band's half width".into(), line_share);
     push("across the path", "the band's middle, signed share (+: left of travel as drawn)".into(), line_side);
     push("across the path", "its spread along the path (75th − 25th percentile)".into(), line_swing);
+    push("across the path", "the band's width, spread along the path, m".into(), band_spread);
     push("across the path", "height corridor depth (surroundings − path), m".into(), baseline(0) - at(0, 0));
     push("across the path", "variance at the path, m²".into(), at(1, 0));
     push(
@@ -791,6 +790,7 @@ mod tests {
         let other = measure(&trail_sample_on(9, 38));
         assert!((value(&other, "the band's middle, signed") + 2.0 / 4.5).abs() < 1e-12);
         assert_eq!(value(&side, "its spread along the path"), 0.0);
+        assert_eq!(value(&side, "the band's width, spread"), 0.0);
     }
 
     #[test]
