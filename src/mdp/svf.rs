@@ -57,9 +57,9 @@ pub fn expected_svf_seq(policies: &[Policy], start: Cell, horizon: usize) -> Res
         // same columns, and from its own row one column either way. The cells of `next` that
         // still hold mass from two steps ago are updated as well (to zero, if nothing reaches
         // them), which keeps `next` zero outside the cells updated.
-        let rows =
+        let active =
             (held_rows.0.saturating_sub(1).min(stale_rows.0), (held_rows.1 + 1).min(g.rows - 1).max(stale_rows.1));
-        for x in rows.0..=rows.1 {
+        for x in active.0..=active.1 {
             let (lo, hi) = held[x];
             let mut s = if lo <= hi { (lo.saturating_sub(1), (hi + 1).min(g.cols - 1)) } else { NONE };
             for n in [x.wrapping_sub(1), x + 1] {
@@ -70,9 +70,11 @@ pub fn expected_svf_seq(policies: &[Policy], start: Cell, horizon: usize) -> Res
             to[x] = (s.0.min(stale[x].0), s.1.max(stale[x].1));
         }
         let policy = &policies[(t - 1).min(policies.len() - 1)];
-        propagate(&d, &mut next, &mut svf, policy, &to, rows, &mut stale);
-        stale_rows = match (rows.0..=rows.1).find(|&x| stale[x].0 <= stale[x].1) {
-            Some(first) => (first, (rows.0..=rows.1).rev().find(|&x| stale[x].0 <= stale[x].1).expect("found above")),
+        propagate(&d, &mut next, &mut svf, policy, &to, active, &mut stale);
+        stale_rows = match (active.0..=active.1).find(|&x| stale[x].0 <= stale[x].1) {
+            Some(first) => {
+                (first, (active.0..=active.1).rev().find(|&x| stale[x].0 <= stale[x].1).expect("found above"))
+            }
             None => NONE,
         };
         std::mem::swap(&mut held, &mut stale);
@@ -132,14 +134,14 @@ simd_dispatch! {
     /// One propagation in "pull" form: every cell of row `x` in columns `to[x]` gets
     /// `next(s') = Σ_{(s, a) → s'} d(s) π(a|s)` — from its four neighbours, plus the moves that
     /// stay put at the border — and `svf += next` there. `to` holds, for the rows
-    /// `first ..= last`, every cell that can receive mass from `d`; the caller keeps `next` zero
-    /// elsewhere. Writes the columns of each of those rows of `next` that hold mass into `held`.
-    fn propagate(d: &[f32], next: &mut [f32], svf: &mut [f32], policy: &Policy, to: &[(usize, usize)], rows: (usize, usize), held: &mut [(usize, usize)]) -> () {
+    /// `active.0 ..= active.1`, every cell that can receive mass from `d`; the caller keeps
+    /// `next` zero elsewhere. Writes the columns of each of those rows of `next` that hold mass
+    /// into `held`.
+    fn propagate(d: &[f32], next: &mut [f32], svf: &mut [f32], policy: &Policy, to: &[(usize, usize)], active: (usize, usize), held: &mut [(usize, usize)]) -> () {
         let g = policy.grid;
-        let ((first, last), cols) = (rows, g.cols);
-        let rows = g.rows;
+        let (rows, cols) = (g.rows, g.cols);
         let [right, up, left, down] = &policy.prob;
-        for x in first..=last {
+        for x in active.0..=active.1 {
             let (y0, y1) = to[x];
             if y0 > y1 {
                 held[x] = NONE;
