@@ -71,12 +71,9 @@ pub fn expected_svf_seq(policies: &[Policy], start: Cell, horizon: usize) -> Res
         }
         let policy = &policies[(t - 1).min(policies.len() - 1)];
         propagate(&d, &mut next, &mut svf, policy, &to, active, &mut stale);
-        stale_rows = match (active.0..=active.1).find(|&x| stale[x].0 <= stale[x].1) {
-            Some(first) => {
-                (first, (active.0..=active.1).rev().find(|&x| stale[x].0 <= stale[x].1).expect("found above"))
-            }
-            None => NONE,
-        };
+        stale_rows = (active.0..=active.1)
+            .filter(|&x| stale[x].0 <= stale[x].1)
+            .fold(NONE, |(first, last), x| (first.min(x), last.max(x)));
         std::mem::swap(&mut held, &mut stale);
         std::mem::swap(&mut held_rows, &mut stale_rows);
         std::mem::swap(&mut d, &mut next);
