@@ -228,6 +228,8 @@ pub struct SceneInfo {
     pub colour_temperature: f64,
     /// Factor on the trail surface's roughness (`sensor.trail_roughness`).
     pub trail_roughness: f64,
+    /// Factor on the trail surface's colour (`sensor.trail_brightness`).
+    pub trail_brightness: f64,
     /// Routes driven.
     pub routes: usize,
     /// Routes truncated because they entered an obstacle or left the scene.

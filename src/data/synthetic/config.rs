@@ -452,6 +452,13 @@ pub struct SensorConfig {
     /// it changed neither the realism judge nor the transfer check beyond their noise (the
     /// difference is under 0.01 sd of the normalised channel), so it is not the default.
     pub trail_roughness: Span,
+    /// Per-scene factor on the trail surface's colour (and so on its verges' and the worn
+    /// tracks'), drawn log-uniformly: pale sand to darker dirt. Default [1, 1] (off). One trail
+    /// colour puts the two real crops' trails at opposite ends of ours (red on the path
+    /// 203 and 174 against our 172–219, p10–p90; `kinirl dataset-stats --compare-real`) and
+    /// every real trail-to-surroundings contrast below our median (red, green, blue on both
+    /// crops: our 9th–41st percentiles); [0.82, 1.04] spans the pair.
+    pub trail_brightness: Span,
 }
 
 impl Default for SensorConfig {
@@ -472,6 +479,7 @@ impl Default for SensorConfig {
             variance_coherence: 0.8,
             variance_wavelength_m: 6.0,
             trail_roughness: [1.0, 1.0],
+            trail_brightness: [1.0, 1.0],
         }
     }
 }
@@ -970,11 +978,12 @@ impl GeneratorConfig {
                 && span_ok(e.vegetation_brightness, 0.0, 4.0)
                 && (0.0..=1.0).contains(&e.variance_coherence)
                 && e.variance_wavelength_m > 0.0
-                && span_ok(e.trail_roughness, 1e-3, 1e3),
+                && span_ok(e.trail_roughness, 1e-3, 1e3)
+                && span_ok(e.trail_brightness, 0.05, 4.0),
             "sensor",
             "noise levels ≥ 0, clip > 0, brightness and vegetation_brightness in [0, 4], \
              colour_blur_m and verge_m in [0, 10] m (verge > 0), variance_coherence in [0, 1], \
-             trail_roughness in [0.001, 1000]",
+             trail_roughness in [0.001, 1000], trail_brightness in [0.05, 4]",
         )?;
         check(
             e.verge_m[1] <= self.cover.shoulder_m + 1.0,

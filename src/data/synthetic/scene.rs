@@ -29,7 +29,7 @@ use super::cover::CoverMap;
 use super::crossings;
 use super::driver::{self, Ground, Mode, Route, Start};
 use super::raster::{self, Cut, Visit};
-use super::sensor::FeatureMap;
+use super::sensor::{FeatureMap, TrailSurface};
 use super::terrain::Terrain;
 use super::trails::{TrailNetwork, STEP_M};
 use super::vehicle::Bicycle;
@@ -126,15 +126,17 @@ impl World {
             &config.cover,
         );
         cover.wear_down(crossings::wear(&cover, &tracks, &config.cover));
-        // The trail surface's roughness has its own stream, so that drawing it moved no other draw.
-        let trail_roughness = draw_log(&mut stream(seed, "surface", s), config.sensor.trail_roughness);
+        // The trail surface has its own stream, so that drawing it moved no other draw.
+        let mut rng = stream(seed, "surface", s);
+        let roughness = draw_log(&mut rng, config.sensor.trail_roughness);
+        let surface = TrailSurface { roughness, brightness: draw_log(&mut rng, config.sensor.trail_brightness) };
         let features = FeatureMap::measure(
             &mut stream(seed, "sensor", s),
             &terrain,
             &cover,
             &config.classes,
             &config.sensor,
-            trail_roughness,
+            surface,
         );
         let cost = cover.cost(&config.classes);
         World { side, terrain, net, cover, features, cost, tracks }
@@ -296,7 +298,8 @@ pub fn run(config: &GeneratorConfig, seed: u64, scene: usize) -> Result<SceneRun
         clearings: world.cover.clearings.len(),
         brightness: world.features.lighting.brightness,
         colour_temperature: world.features.lighting.temperature,
-        trail_roughness: world.features.trail_roughness,
+        trail_roughness: world.features.surface.roughness,
+        trail_brightness: world.features.surface.brightness,
         routes: routes.len(),
         truncated_routes: truncated,
         samples: samples.len(),

@@ -15,7 +15,8 @@
 //! * **mean red, green, blue**: the colour of the ground's surface, blurred by the camera's
 //!   footprint, under the scene's lighting:
 //!   `G_σ ∗ (rgb_c · vegetation · tint · luminance) · brightness · (1 ± temperature) + ε_rgb`,
-//!   clamped to 0–255. The surface colour is the class's, scaled on vegetation classes by a
+//!   clamped to 0–255. The surface colour is the class's (the trail's scaled by the scene's
+//!   [`SensorConfig::trail_brightness`]), scaled on vegetation classes by a
 //!   per-scene factor (season, vigour), by a spatially coherent `tint` (soil moisture) and by
 //!   a per-cell `luminance` texture; within [`SensorConfig::verge_m`] of a trail's edge it
 //!   fades from the trail's colour into the neighbouring class's (the worn verge), and on a
@@ -77,20 +78,35 @@ pub struct FeatureMap {
     pub channels: [Vec<f32>; CHANNELS],
     /// The drawn lighting.
     pub lighting: Lighting,
-    /// The scene's factor on the trail surface's roughness.
-    pub trail_roughness: f64,
+    /// The scene's trail surface.
+    pub surface: TrailSurface,
+}
+
+/// A scene's trail surface, as factors on the trail class's parameters (drawn per scene by the
+/// caller, from a stream of its own).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrailSurface {
+    /// Factor on the roughness median ([`SensorConfig::trail_roughness`]).
+    pub roughness: f64,
+    /// Factor on the colour ([`SensorConfig::trail_brightness`]).
+    pub brightness: f64,
+}
+
+impl TrailSurface {
+    /// The trail class as it is.
+    pub const PLAIN: TrailSurface = TrailSurface { roughness: 1.0, brightness: 1.0 };
 }
 
 impl FeatureMap {
-    /// Simulates the sensor over a scene whose trail surface is `trail_roughness` times as
-    /// rough as the trail class's median (drawn by the caller from its own stream).
+    /// Simulates the sensor over a scene whose trail surface is `surface.roughness` times as
+    /// rough as the trail class's median and `surface.brightness` times its colour.
     pub fn measure(
         rng: &mut ChaCha8Rng,
         terrain: &Terrain,
         cover: &CoverMap,
         classes: &ClassTable,
         config: &SensorConfig,
-        trail_roughness: f64,
+        surface: TrailSurface,
     ) -> Self {
         let side = terrain.side;
         let n = side * side;
@@ -110,10 +126,10 @@ impl FeatureMap {
             lighting.brightness,
             lighting.brightness * (1.0 - lighting.temperature),
         ];
-        let trail_rgb = classes.trail.rgb;
-        let trail_median = classes.trail.variance_median * trail_roughness;
+        let trail_rgb = classes.trail.rgb.map(|v| v * surface.brightness);
+        let trail_median = classes.trail.variance_median * surface.roughness;
         let mut channels: [Vec<f32>; CHANNELS] = std::array::from_fn(|_| Vec::with_capacity(n));
-        let mut surface: [Vec<f64>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
+        let mut colours: [Vec<f64>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
         for (k, &coherent) in coherent.iter().enumerate() {
             let (i, j) = (k / side, k % side);
             let class = cover.class[k];
@@ -130,7 +146,13 @@ impl FeatureMap {
                 (roughness + terrain.slope_sq(i, j) / 12.0 + config.variance_floor).min(config.variance_clip);
             let shade = (1.0 + config.tint_amplitude * tint.at(i as f64 + 0.5, j as f64 + 0.5))
                 * (1.0 + config.luminance_noise * normal());
-            let own = if class.is_vegetation() { vegetation } else { 1.0 };
+            // The cell's own surface colour: the scene's trail colour on a trail, the class's
+            // (scaled by the scene's vegetation on living cover) elsewhere.
+            let own = match class {
+                Cover::Trail => trail_rgb,
+                c if c.is_vegetation() => p.rgb.map(|v| vegetation * v),
+                _ => p.rgb,
+            };
             let d = cover.trail_edge_m[k];
             let verge =
                 if class != Cover::Trail && !class.is_obstacle() && d < verge_m { d.max(0.0) / verge_m } else { 1.0 };
@@ -138,17 +160,17 @@ impl FeatureMap {
             channels[0].push(height as f32);
             channels[1].push(variance as f32);
             for c in 0..3 {
-                let colour = trail_rgb[c] + verge * (own * p.rgb[c] - trail_rgb[c]);
-                surface[c].push(colour * shade);
+                let colour = trail_rgb[c] + verge * (own[c] - trail_rgb[c]);
+                colours[c].push(colour * shade);
             }
         }
-        for (c, plane) in surface.iter().enumerate() {
+        for (c, plane) in colours.iter().enumerate() {
             for v in gaussian_blur(plane, side, blur_m) {
                 let v = v * factors[c] + config.colour_noise * rng.sample::<f64, _>(StandardNormal);
                 channels[2 + c].push(v.clamp(0.0, 255.0) as f32);
             }
         }
-        FeatureMap { side, channels, lighting, trail_roughness }
+        FeatureMap { side, channels, lighting, surface }
     }
 
     /// The `(CHANNELS, g, g)` crop whose cell `(0, 0)` is scene cell `(r0, c0)`, row-major.
@@ -224,7 +246,14 @@ mod tests {
     fn channels_are_in_range_and_trails_are_bright_and_smooth() {
         let side = 160;
         let (c, terrain, cover) = scene(2, side, 1.0);
-        let f = FeatureMap::measure(&mut stream(2, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, 1.0);
+        let f = FeatureMap::measure(
+            &mut stream(2, "sensor", 0),
+            &terrain,
+            &cover,
+            &c.classes,
+            &c.sensor,
+            TrailSurface::PLAIN,
+        );
         let mean = |ch: usize, pick: &dyn Fn(Cover) -> bool| {
             let v: Vec<f64> =
                 (0..side * side).filter(|&k| pick(cover.class[k])).map(|k| f.channels[ch][k] as f64).collect();
@@ -253,7 +282,10 @@ mod tests {
     fn trail_roughness_scales_the_trail_surface_alone() {
         let side = 120;
         let (c, terrain, cover) = scene(4, side, 0.4);
-        let measure = |f| FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, f);
+        let measure = |roughness| {
+            let surface = TrailSurface { roughness, brightness: 1.0 };
+            FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
+        };
         let (smooth, rough) = (measure(0.5), measure(3.0));
         // Every draw is the same: the roughness term of an unworn trail cell is 6× as large,
         // and every other cell (unworn, not trail) and channel is unchanged.
@@ -273,5 +305,43 @@ mod tests {
             }
         }
         assert!(trail_cells > 200, "{trail_cells} trail cells");
+    }
+
+    #[test]
+    fn trail_brightness_scales_the_trail_colour_alone() {
+        let side = 120;
+        let (c, terrain, cover) = scene(4, side, 0.4);
+        let measure = |brightness| {
+            let surface = TrailSurface { roughness: 1.0, brightness };
+            FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
+        };
+        let (pale, dark) = (measure(1.0), measure(0.8));
+        assert_eq!(pale.channels[..2], dark.channels[..2], "height and variance do not depend on the colour");
+        // Beyond the widest verge and the blur's reach (10 cells from any trail cell) the
+        // colours are the same draws; on the trail they are darker by about the factor (less
+        // where the blur mixes in the verge).
+        let mut near = vec![false; side * side];
+        for k in (0..side * side).filter(|&k| cover.class[k] == Cover::Trail) {
+            let (i, j) = (k / side, k % side);
+            for a in i.saturating_sub(10)..(i + 11).min(side) {
+                near[a * side + j.saturating_sub(10)..a * side + (j + 11).min(side)].fill(true);
+            }
+        }
+        let (mut far, mut ratios) = (0, Vec::new());
+        for (k, &near) in near.iter().enumerate() {
+            for ch in 2..5 {
+                let (a, b) = (pale.channels[ch][k], dark.channels[ch][k]);
+                if !near {
+                    assert_eq!(a, b, "cell {k}, channel {ch}");
+                    far += 1;
+                } else if cover.class[k] == Cover::Trail {
+                    assert!(b <= a, "cell {k}, channel {ch}: {b} > {a}");
+                    ratios.push(f64::from(b / a));
+                }
+            }
+        }
+        let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
+        assert!(far > 3000 && ratios.len() > 600, "{far} far, {} trail", ratios.len());
+        assert!((0.8..0.9).contains(&mean), "mean dark / pale on the trail {mean}");
     }
 }
