@@ -166,18 +166,23 @@ simd_dispatch! {
                 // vectorises (a float one does not, without reassociation). A ghost or
                 // padding cell's change is NaN (its reward is NaN) and is skipped.
                 let mut largest = 0i64;
+                let wide = match backup {
+                    Backup::Authors => authors_sweep_wide(a, [lo, hi, w], r, out, gamma),
+                    Backup::Soft => None,
+                };
                 let mut change = |i: usize, v: f64| {
                     let d = (v - old[i]).abs();
                     largest = largest.max(if d.is_nan() { 0 } else { d.to_bits() as i64 });
                     out[i] = v;
                 };
-                match backup {
-                    Backup::Authors => {
+                match (backup, wide) {
+                    (_, Some(l)) => largest = l,
+                    (Backup::Authors, None) => {
                         for i in 0..hi - lo {
                             change(i, r[i] + gamma * fmax(fmax(right[i], up[i]), fmax(left[i], down[i])));
                         }
                     }
-                    Backup::Soft => {
+                    (Backup::Soft, None) => {
                         for i in 0..hi - lo {
                             change(i, r[i] + gamma * combine([right[i], up[i], left[i], down[i]], backup, bg));
                         }
@@ -198,6 +203,62 @@ simd_dispatch! {
         let value = (0..rows).flat_map(|x| a[(x + 1) * w + 1..(x + 1) * w + 1 + c].iter().copied()).collect();
         (value, iterations, residual)
     }
+}
+
+/// One sweep of the authors' backup by the AVX-512 kernel, when the kernels run at that level
+/// ([`crate::simd::level`]); `None` otherwise, and the caller's loop does it.
+fn authors_sweep_wide(a: &[f64], span: [usize; 3], r: &[f64], out: &mut [f64], gamma: f64) -> Option<i64> {
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::level() == crate::simd::Level::Avx512 {
+        // SAFETY: `level` returns `Avx512` only when the CPU has it.
+        return Some(unsafe { authors_sweep_avx512(a, span, r, out, gamma) });
+    }
+    let _ = (a, span, r, out, gamma);
+    None
+}
+
+/// The authors' sweep of [`sync_iterate`] over the padded buffer `a` (rows `lo..hi` of width
+/// `w`, which start on 64-byte lines): the loop the compiler makes of it loads the left and
+/// right neighbours as two more vectors, each across two cache lines; here they are shifted out
+/// of the centre vector and its neighbours in registers (`valignq`), so each vector of eight
+/// cells takes four aligned loads instead of six. The same operations on each cell in the same
+/// order (`r + γ·max(max(right, up), max(left, down))`, `vmaxpd` being `a > b ? a : b` as
+/// [`fmax`]) give the same bits; returns the largest |change| as its bit pattern, NaNs skipped.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn authors_sweep_avx512(a: &[f64], [lo, hi, w]: [usize; 3], r: &[f64], out: &mut [f64], gamma: f64) -> i64 {
+    use std::arch::x86_64::*;
+    let n = hi - lo;
+    assert!(lo >= w && w >= 8 && n.is_multiple_of(8) && hi + w.max(8) <= a.len() && r.len() == n && out.len() == n);
+    let (p, g) = (a.as_ptr(), _mm512_set1_pd(gamma));
+    let magnitude = _mm512_set1_epi64(i64::MAX);
+    let mut largest = _mm512_setzero_si512();
+    // SAFETY (every load and store below): the assertion keeps `lo − 8 … hi + 8` and
+    // `lo − w … hi + w` inside `a`, and `0 … n` inside `r` and `out`.
+    let (mut before, mut here) = unsafe { (_mm512_loadu_pd(p.add(lo - 8)), _mm512_loadu_pd(p.add(lo))) };
+    for i in (0..n).step_by(8) {
+        let k = lo + i;
+        let (after, up, down, reward) = unsafe {
+            (
+                _mm512_loadu_pd(p.add(k + 8)),
+                _mm512_loadu_pd(p.add(k + w)),
+                _mm512_loadu_pd(p.add(k - w)),
+                _mm512_loadu_pd(r.as_ptr().add(i)),
+            )
+        };
+        let right =
+            _mm512_castsi512_pd(_mm512_alignr_epi64::<1>(_mm512_castpd_si512(after), _mm512_castpd_si512(here)));
+        let left =
+            _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(_mm512_castpd_si512(here), _mm512_castpd_si512(before)));
+        let v =
+            _mm512_add_pd(reward, _mm512_mul_pd(g, _mm512_max_pd(_mm512_max_pd(right, up), _mm512_max_pd(left, down))));
+        let d = _mm512_sub_pd(v, here);
+        let bits = _mm512_and_si512(_mm512_castpd_si512(d), magnitude);
+        largest = _mm512_mask_max_epi64(largest, _mm512_cmp_pd_mask::<_CMP_ORD_Q>(d, d), largest, bits);
+        unsafe { _mm512_storeu_pd(out.as_mut_ptr().add(i), v) };
+        (before, here) = (here, after);
+    }
+    _mm512_reduce_max_epi64(largest)
 }
 
 /// Runs value iteration for `reward` (row-major, one value per cell) on `grid`. For the soft
