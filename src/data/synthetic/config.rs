@@ -453,11 +453,13 @@ pub struct SensorConfig {
     /// difference is under 0.01 sd of the normalised channel), so it is not the default.
     pub trail_roughness: Span,
     /// Per-scene factor on the trail surface's colour (and so on its verges' and the worn
-    /// tracks'), drawn log-uniformly: pale sand to darker dirt. Default [1, 1] (off). One trail
-    /// colour puts the two real crops' trails at opposite ends of ours (red on the path
-    /// 203 and 174 against our 172–219, p10–p90; `kinirl dataset-stats --compare-real`) and
-    /// every real trail-to-surroundings contrast below our median (red, green, blue on both
-    /// crops: our 9th–41st percentiles); [0.82, 1.04] spans the pair.
+    /// tracks'), drawn log-uniformly: pale sand to darker dirt. Default [1, 1] (off). The two
+    /// real crops' trails differ in colour where ours have one (red on the path 203 and 174,
+    /// our 66th and 11th percentiles; `kinirl dataset-stats --compare-real`), and every real
+    /// trail-to-surroundings contrast is below our median (red, green, blue on both crops: our
+    /// 9th–41st percentiles). [0.82, 1.04] spans the pair and centres those contrasts, but the
+    /// transfer check split (demo_input better on every seed, the narrow trail worse on two of
+    /// three; README, Realism), so it is not the default.
     pub trail_brightness: Span,
 }
 
