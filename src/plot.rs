@@ -89,6 +89,20 @@ pub fn draw_text(img: &mut Image, row: usize, col: usize, text: &str, colour: [u
     }
 }
 
+/// Images side by side with a white gutter of `gap` pixels, each under its title.
+pub fn titled_row(images: &[Image], titles: &[&str], gap: usize) -> Image {
+    let header = GLYPH_H + 5;
+    let row = Image::grid(images, images.len(), gap);
+    let mut out = Image::new(row.width, header + row.height, [255, 255, 255]);
+    out.blit(&row, header, 0);
+    let mut col = gap;
+    for (img, title) in images.iter().zip(titles) {
+        draw_text(&mut out, 3, col, title, [0, 0, 0]);
+        col += img.width + gap;
+    }
+    out
+}
+
 /// One drawn series.
 #[derive(Clone, Debug)]
 enum Series {
@@ -273,6 +287,19 @@ mod tests {
         assert_eq!(text_width("abc"), 18);
         // The '-' bar lies on glyph row 3 in columns 7..12.
         assert!((7..12).all(|c| img.rgb[((1 + 3) * 20 + c) * 3] == 0));
+    }
+
+    #[test]
+    fn titles_stand_over_their_images() {
+        let red = [255, 0, 0];
+        let img = titled_row(&[Image::new(30, 10, red), Image::new(30, 10, red)], &["-", "--"], 2);
+        let header = GLYPH_H + 5;
+        assert_eq!((img.width, img.height), (2 + 30 + 2 + 30 + 2, header + 10 + 4));
+        assert_eq!(count(&img, red), 2 * 300);
+        // One dash over the first image (its column from 2), two over the second (from 34).
+        assert_eq!(count(&img, [0, 0, 0]), 3 * GLYPH_W);
+        assert_eq!(&img.rgb[((3 + 3) * img.width + 34) * 3..][..3], &[0, 0, 0]);
+        assert_eq!(&img.rgb[((header + 2) * img.width + 2) * 3..][..3], &red);
     }
 
     #[test]

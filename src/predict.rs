@@ -11,6 +11,7 @@ use crate::method::{self, Objective};
 use crate::metrics::{self, Nll, SampledMetrics};
 use crate::nn::checkpoint::load_weights;
 use crate::nn::{Network, NetworkConfig};
+use crate::plot::titled_row;
 use crate::tensor::Tensor;
 use crate::viz::{heatmap, sample_rgb, Image, Scale};
 use serde::{Deserialize, Serialize};
@@ -168,7 +169,8 @@ pub fn predict_files(
         img.upscale(4).save_png(&out.join(name))?;
     }
     let all: Vec<Image> = panels.iter().map(|(_, i)| i.upscale(4)).collect();
-    Image::grid(&all, 4, 8).save_png(&out.join("overview.png"))?;
+    let titles = ["reward", "value", "visitation (log scale)", "rgb: past red, future white"];
+    titled_row(&all, &titles, 8).save_png(&out.join("overview.png"))?;
     crate::viewer::write_prediction_viewer(&out.join("prediction.html"), &s, &p, cfg)?;
     Ok(p)
 }
