@@ -204,6 +204,11 @@ pub struct SampleInfo {
     pub future_len: usize,
 }
 
+/// The factor a manifest field defaults to when it predates the option.
+fn unit_factor() -> f64 {
+    1.0
+}
+
 /// Facts about one scene recorded in the manifest.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -228,7 +233,9 @@ pub struct SceneInfo {
     pub colour_temperature: f64,
     /// Factor on the trail surface's roughness (`sensor.trail_roughness`).
     pub trail_roughness: f64,
-    /// Factor on the trail surface's colour (`sensor.trail_brightness`).
+    /// Factor on the trail surface's colour (`sensor.trail_brightness`); 1 in manifests written
+    /// before the option existed, which is what they generated.
+    #[serde(default = "unit_factor")]
     pub trail_brightness: f64,
     /// Routes driven.
     pub routes: usize,
@@ -287,6 +294,19 @@ mod tests {
         assert_eq!(t(15.0), TrajectoryType::SmallCurve, "the straight threshold is exclusive");
         assert_eq!(t(45.0), TrajectoryType::SmallCurve, "the small-curve threshold is inclusive");
         assert_eq!(t(45.1), TrajectoryType::LargeCurve);
+    }
+
+    #[test]
+    fn a_scene_written_before_the_trail_colour_option_reads_as_its_default() {
+        let old = r#"{"scene": 3, "split": "test", "base_elevation_m": 380.5, "orientations_deg": [10.0, 100.0],
+            "trails": 9, "junctions": 10, "clearings": 5, "brightness": 0.9, "colour_temperature": 0.01,
+            "trail_roughness": 1.0, "routes": 12, "truncated_routes": 0, "samples": 25}"#;
+        let info: SceneInfo = serde_json::from_str(old).unwrap();
+        assert_eq!(info.trail_brightness, 1.0);
+        assert_eq!(serde_json::to_value(&info).unwrap()["trail_brightness"], 1.0);
+        // Any other field missing, or one it does not know, is still an error.
+        assert!(serde_json::from_str::<SceneInfo>(&old.replace(r#""routes": 12, "#, "")).is_err());
+        assert!(serde_json::from_str::<SceneInfo>(&old.replace(r#""scene": 3"#, r#""scene": 3, "x": 1"#)).is_err());
     }
 
     #[test]
