@@ -72,7 +72,8 @@ pub enum Command {
         dir: PathBuf,
         /// Also compare one split with real samples in the authors' layout (default: the
         /// authors' published examples) channel by channel, across the path, in texture and
-        /// kinematics; writes `compare_real.json` and `compare_real.png` into the dataset.
+        /// kinematics; writes `compare_real.json`, `compare_real.csv` (every sample's measures)
+        /// and `compare_real.png` into the dataset.
         #[arg(long, num_args = 0..=1, value_name = "REAL_DIR")]
         compare_real: Option<Option<PathBuf>>,
         /// The split compared with the real samples.

@@ -138,6 +138,43 @@ pub struct Comparison {
     pub autocorrelation: Vec<Curves>,
     /// Share of measures with every real value inside the benchmark's 10–90% band.
     pub inside_share: f64,
+    /// Every sample's value of every measure (in the order of `measures`): the benchmark's, then
+    /// the real ones; written as `compare_real.csv`, not into the JSON.
+    #[serde(skip)]
+    pub per_sample: Vec<SampleValues>,
+}
+
+/// One sample's measures.
+#[derive(Clone, Debug)]
+pub struct SampleValues {
+    /// The sample's id (its file name without the extension).
+    pub sample: String,
+    /// Whether it is one of the real samples.
+    pub real: bool,
+    /// Its value of each measure.
+    pub values: Vec<f64>,
+}
+
+impl Comparison {
+    /// One line per sample and a column per measure, as CSV (measure names quoted), so that
+    /// the measures can be joined with per-sample scores such as `kinirl realism`'s.
+    pub fn per_sample_csv(&self) -> String {
+        let quote = |s: &str| format!("\"{}\"", s.replace('"', "\"\""));
+        let mut csv = std::iter::once("sample,set".to_string())
+            .chain(self.measures.iter().map(|m| quote(&m.name)))
+            .collect::<Vec<_>>()
+            .join(",");
+        for s in &self.per_sample {
+            csv.push('\n');
+            csv.push_str(&quote(&s.sample));
+            csv.push_str(if s.real { ",real" } else { ",ours" });
+            for v in &s.values {
+                csv.push_str(&if v.is_finite() { format!(",{v}") } else { ",".to_string() });
+            }
+        }
+        csv.push('\n');
+        csv
+    }
 }
 
 /// A channel plane as f64, with the max height made relative to the crop's mean.
@@ -553,6 +590,17 @@ pub fn compare(ours_label: &str, ours: &[Sample], real: &[Sample]) -> Comparison
         ours: curve_spread(&mo.iter().map(pick).collect::<Vec<_>>()),
         real: mr.iter().map(|m| pick(m).clone()).collect(),
     };
+    let per_sample = ours
+        .iter()
+        .zip(&mo)
+        .map(|(s, m)| (s, m, false))
+        .chain(real.iter().zip(&mr).map(|(s, m)| (s, m, true)))
+        .map(|(s, m, real)| SampleValues {
+            sample: s.source.file_stem().map_or_else(|| s.source.display().to_string(), |f| f.to_string_lossy().into()),
+            real,
+            values: m.values.iter().map(|v| v.value).collect(),
+        })
+        .collect();
     let offsets: Vec<f64> = (-PROFILE_HALF_M..=PROFILE_HALF_M).map(|o| o as f64).collect();
     let lags: Vec<f64> = (0..=MAX_LAG).map(|k| k as f64).collect();
     Comparison {
@@ -565,6 +613,7 @@ pub fn compare(ours_label: &str, ours: &[Sample], real: &[Sample]) -> Comparison
         autocorrelation: (0..ENV_CHANNELS)
             .map(|c| family(CHANNELS[c], lags.clone(), &|m| &m.autocorrelation[c]))
             .collect(),
+        per_sample,
     }
 }
 
@@ -700,13 +749,15 @@ pub fn figure(cmp: &Comparison, real: &[Sample], examples: &[&Sample]) -> Image 
 }
 
 /// Compares the `split` folder of the dataset in `dir` with the real samples in `real_dir`,
-/// and writes the report as `compare_real.json` and the figure as `compare_real.png` into
-/// `dir`. The figure shows the first four benchmark samples.
+/// and writes the report as `compare_real.json`, every sample's measures as
+/// `compare_real.csv` and the figure as `compare_real.png` into `dir`. The figure shows the
+/// first four benchmark samples.
 pub fn compare_with_real(dir: &Path, split: Split, real_dir: &Path) -> Result<Comparison> {
     let ours = real::load_samples(&dir.join(split.name()))?;
     let theirs = real::load_samples(real_dir)?;
     let cmp = compare(&format!("{} ({})", dir.display(), split.name()), &ours, &theirs);
     crate::io::write_json_atomic(&dir.join("compare_real.json"), &cmp)?;
+    crate::io::write_atomic(&dir.join("compare_real.csv"), cmp.per_sample_csv().as_bytes())?;
     let examples: Vec<&Sample> = ours.iter().step_by((ours.len() / 4).max(1)).take(4).collect();
     figure(&cmp, &theirs, &examples).save_png(&dir.join("compare_real.png"))?;
     Ok(cmp)
@@ -819,5 +870,14 @@ mod tests {
         assert!(text.contains("trail width") && text.contains("(100% !)"), "{text}");
         let img = figure(&wide, &[trail_sample(11)], &[&ours[0]]);
         assert!(img.width > 0 && img.height > 0);
+        // Per sample: a header and one line per sample, the real one last, a column per measure.
+        let csv = wide.per_sample_csv();
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines.len(), 1 + 5 + 1);
+        assert!(lines[0].starts_with("sample,set,\"") && lines[6].contains(",real,"), "{}", lines[6]);
+        let width_col = 2 + wide.measures.iter().position(|m| m.name.starts_with("trail width")).unwrap();
+        let cells = |l: &str| l.split(',').map(str::to_string).collect::<Vec<_>>();
+        assert_eq!(cells(lines[1]).len(), 2 + wide.measures.len());
+        assert_eq!((cells(lines[1])[width_col].as_str(), cells(lines[6])[width_col].as_str()), ("5", "11"));
     }
 }
