@@ -165,29 +165,28 @@ simd_dispatch! {
                 // floats the integer order is the numeric one, and an integer maximum
                 // vectorises (a float one does not, without reassociation). A ghost or
                 // padding cell's change is NaN (its reward is NaN) and is skipped.
-                let mut largest = 0i64;
-                let wide = match backup {
-                    Backup::Authors => authors_sweep_wide(a, [lo, hi, w], r, out, gamma),
-                    Backup::Soft => None,
-                };
-                let mut change = |i: usize, v: f64| {
-                    let d = (v - old[i]).abs();
-                    largest = largest.max(if d.is_nan() { 0 } else { d.to_bits() as i64 });
-                    out[i] = v;
-                };
-                match (backup, wide) {
-                    (_, Some(l)) => largest = l,
-                    (Backup::Authors, None) => {
-                        for i in 0..hi - lo {
-                            change(i, r[i] + gamma * fmax(fmax(right[i], up[i]), fmax(left[i], down[i])));
+                let wide = if backup == Backup::Authors { authors_sweep_wide(a, [lo, hi, w], r, out, gamma) } else { None };
+                let largest = wide.unwrap_or_else(|| {
+                    let mut largest = 0i64;
+                    let mut change = |i: usize, v: f64| {
+                        let d = (v - old[i]).abs();
+                        largest = largest.max(if d.is_nan() { 0 } else { d.to_bits() as i64 });
+                        out[i] = v;
+                    };
+                    match backup {
+                        Backup::Authors => {
+                            for i in 0..hi - lo {
+                                change(i, r[i] + gamma * fmax(fmax(right[i], up[i]), fmax(left[i], down[i])));
+                            }
+                        }
+                        Backup::Soft => {
+                            for i in 0..hi - lo {
+                                change(i, r[i] + gamma * combine([right[i], up[i], left[i], down[i]], backup, bg));
+                            }
                         }
                     }
-                    (Backup::Soft, None) => {
-                        for i in 0..hi - lo {
-                            change(i, r[i] + gamma * combine([right[i], up[i], left[i], down[i]], backup, bg));
-                        }
-                    }
-                }
+                    largest
+                });
                 residual = f64::from_bits(largest as u64);
                 // Ghost columns and rows repeat the edge cells.
                 for x in 1..=rows {
@@ -229,7 +228,7 @@ fn authors_sweep_wide(a: &[f64], span: [usize; 3], r: &[f64], out: &mut [f64], g
 fn authors_sweep_avx512(a: &[f64], [lo, hi, w]: [usize; 3], r: &[f64], out: &mut [f64], gamma: f64) -> i64 {
     use std::arch::x86_64::*;
     let n = hi - lo;
-    assert!(lo >= w && w >= 8 && n.is_multiple_of(8) && hi + w.max(8) <= a.len() && r.len() == n && out.len() == n);
+    assert!(lo >= w && w >= 8 && n.is_multiple_of(8) && hi + w <= a.len() && r.len() == n && out.len() == n);
     let (p, g) = (a.as_ptr(), _mm512_set1_pd(gamma));
     let magnitude = _mm512_set1_epi64(i64::MAX);
     let mut largest = _mm512_setzero_si512();

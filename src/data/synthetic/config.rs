@@ -457,8 +457,9 @@ pub struct SensorConfig {
     /// real crops' trails differ in colour where ours have one (red on the path 203 and 174,
     /// our 66th and 11th percentiles; `kinirl dataset-stats --compare-real`), and every real
     /// trail-to-surroundings contrast is below our median (red, green, blue on both crops: our
-    /// 9th–41st percentiles). [0.82, 1.04] spans the pair and centres those contrasts, but the
-    /// transfer check split (demo_input better on every seed, the narrow trail worse on two of
+    /// 9th–41st percentiles). [0.82, 1.04] was chosen to span the pair (so its comparison is no
+    /// evidence; the judge and the transfer check are): the judge was unchanged, the transfer
+    /// check split (demo_input better on every seed, the narrow trail worse on two of
     /// three; README, Realism), so it is not the default.
     pub trail_brightness: Span,
 }

@@ -92,11 +92,6 @@ pub struct TrailSurface {
     pub brightness: f64,
 }
 
-impl TrailSurface {
-    /// The trail class as it is.
-    pub const PLAIN: TrailSurface = TrailSurface { roughness: 1.0, brightness: 1.0 };
-}
-
 impl FeatureMap {
     /// Simulates the sensor over a scene whose trail surface is `surface.roughness` times as
     /// rough as the trail class's median and `surface.brightness` times its colour.
@@ -252,7 +247,7 @@ mod tests {
             &cover,
             &c.classes,
             &c.sensor,
-            TrailSurface::PLAIN,
+            TrailSurface { roughness: 1.0, brightness: 1.0 },
         );
         let mean = |ch: usize, pick: &dyn Fn(Cover) -> bool| {
             let v: Vec<f64> =
