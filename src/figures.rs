@@ -3,7 +3,7 @@
 //!
 //! | file | the paper's figure |
 //! | --- | --- |
-//! | `fig1_speed.png` | Fig. 1: one junction, two speeds — the forecast of a slow versus a fast vehicle (same environment and path, the velocity channels set to 3 and 9 m/s along the past heading, and the horizon to the cells covered at that speed in the future's duration, as the authors' demo sets it from the past path's length) |
+//! | `fig1_speed.png` | Fig. 1: one junction, two speeds — the forecast of a slow versus a fast vehicle (same environment and path, the velocity channels set to [`SPEEDS`] (3 and 6 m/s) along the past heading, and the horizon to the cells covered at that speed in the future's duration, as the authors' demo sets it from the past path's length) |
 //! | `fig3_inputs.png` | Fig. 3: the input channels of a sample, with the past path (red) and future (white) |
 //! | `fig4_timelapse.png` | Fig. 4: reward map and forecast at successive moments of one test route |
 //! | `fig5_methods.png` | Fig. 5: the methods' forecasts side by side on the same samples |
@@ -15,7 +15,7 @@
 //!
 //! **Figure 1 as a number**: over the junction samples, the share of forecast visitation mass
 //! at least [`TURN_RADIUS`] cells from the vehicle whose bearing deviates from the current
-//! heading by more than [`TURN_ANGLE_DEG`] — mass leaving on a turning branch — at 3 and 9 m/s,
+//! heading by more than [`TURN_ANGLE_DEG`] — mass leaving on a turning branch — at the two [`SPEEDS`],
 //! with the paired 95% interval of the difference.
 
 use crate::config::RunConfig;
@@ -40,8 +40,10 @@ use std::path::Path;
 pub const TURN_RADIUS: f64 = 6.0;
 /// Bearing deviation (degrees) beyond which mass counts as turning.
 pub const TURN_ANGLE_DEG: f64 = 35.0;
-/// The two speeds of Figure 1 (m/s).
-pub const SPEEDS: [f64; 2] = [3.0, 9.0];
+/// The two speeds of Figure 1 (m/s): in the benchmark's slow and fast junction bands
+/// (`stats.slow_speed_mps`, `stats.fast_speed_mps`), and slow enough that the horizon (the
+/// cells covered in the future's 6 s) fits in the 80 m crop.
+pub const SPEEDS: [f64; 2] = [3.0, 6.0];
 
 const SCALE: usize = 3;
 
@@ -134,9 +136,9 @@ fn turning_share(svf: &[f64], g: Grid, start: (i64, i64), heading: f64) -> f64 {
 pub struct SpeedEffect {
     /// Junction samples used.
     pub samples: usize,
-    /// Turning share at 3 m/s.
+    /// Turning share at `SPEEDS[0]`.
     pub slow: MeanCi,
-    /// Turning share at 9 m/s.
+    /// Turning share at `SPEEDS[1]`.
     pub fast: MeanCi,
     /// Paired difference slow − fast.
     pub difference: MeanCi,
@@ -183,7 +185,7 @@ pub fn speed_effect(ours: &Method, samples: &[&Sample], norm: &Normalisation, cf
     })
 }
 
-/// Rows of Figure 1: RGB with paths, forecast at 3 m/s, forecast at 9 m/s.
+/// Rows of Figure 1: RGB with paths, forecasts at the two [`SPEEDS`].
 fn fig1(ours: &Method, samples: &[&Sample], norm: &Normalisation, cfg: &RunConfig) -> Result<Image> {
     let mut panels = Vec::new();
     for s in samples {
@@ -333,8 +335,8 @@ pub fn write_figures(experiment: Option<&Path>, reference: Option<&Path>, out: &
         }
         if let Some(e) = &report.speed_effect {
             lines.push(format!(
-                "Figure 1 (synthetic, {} junction samples): turning share {:.3} ± {:.3} at 3 m/s, {:.3} ± {:.3} at 9 m/s; difference {:.3} ± {:.3} ({})",
-                e.samples, e.slow.mean, e.slow.ci95, e.fast.mean, e.fast.ci95, e.difference.mean, e.difference.ci95,
+                "Figure 1 (synthetic, {} junction samples): turning share {:.3} ± {:.3} at {} m/s, {:.3} ± {:.3} at {} m/s; difference {:.3} ± {:.3} ({})",
+                e.samples, e.slow.mean, e.slow.ci95, SPEEDS[0], e.fast.mean, e.fast.ci95, SPEEDS[1], e.difference.mean, e.difference.ci95,
                 if e.claim_holds { "slow > fast: the paper's claim holds" } else { "the paper's claim is not supported" }
             ));
         }
@@ -355,8 +357,8 @@ pub fn write_figures(experiment: Option<&Path>, reference: Option<&Path>, out: &
         }
         if let Some(e) = &report.speed_effect {
             lines.push(format!(
-                "Figure 1 (authors' model, their 2 samples): turning share {:.3} at 3 m/s, {:.3} at 9 m/s",
-                e.slow.mean, e.fast.mean
+                "Figure 1 (authors' model, their 2 samples): turning share {:.3} at {} m/s, {:.3} at {} m/s",
+                e.slow.mean, SPEEDS[0], e.fast.mean, SPEEDS[1]
             ));
         }
         summary.insert("authors".into(), json(&report)?);
@@ -451,7 +453,13 @@ pub fn authors(
 fn panel_legend(methods: &[&str]) -> Vec<(String, String)> {
     let l = |a: &str, b: &str| (a.to_string(), b.to_string());
     vec![
-        l("fig1_speed.png", "RGB with past (red) and future (white) | forecast at 3 m/s | forecast at 9 m/s"),
+        l(
+            "fig1_speed.png",
+            &format!(
+                "RGB with past (red) and future (white) | forecast at {} m/s | forecast at {} m/s",
+                SPEEDS[0], SPEEDS[1]
+            ),
+        ),
         l(
             "fig3_inputs.png",
             "RGB with paths | max height | height variance | red | green | blue | κ | vx | vy | x | y",

@@ -98,16 +98,22 @@ fn share_at_edge(dir: &Path) -> f64 {
 
 #[test]
 fn whole_paths_drops_the_samples_the_crop_cuts() {
-    let (dir, _, _) = shared();
+    // Drivers 1.5 times the default speeds (up to 10 m/s): a 6 s future no longer fits.
     let mut config = small(300, 25);
-    config.sampling.whole_paths = true;
-    let whole = scratch("whole-paths");
-    generate(&whole, &config, 11, &|_, _| {}).expect("generate");
-    let (cut, kept) = (share_at_edge(dir), share_at_edge(&whole));
+    config.drivers.iter_mut().for_each(|d| d.speed_mps *= 1.5);
+    let set = |whole_paths: bool, name: &str| {
+        let mut config = config.clone();
+        config.sampling.whole_paths = whole_paths;
+        let dir = scratch(name);
+        generate(&dir, &config, 11, &|_, _| {}).expect("generate");
+        dir
+    };
+    let (cut_dir, whole_dir) = (set(false, "fast-cut-paths"), set(true, "fast-whole-paths"));
+    let (cut, kept) = (share_at_edge(&cut_dir), share_at_edge(&whole_dir));
     // Cut paths end on the border; a whole path touches it only by chance.
-    assert!(cut > 0.1 && kept < 0.06, "paths at the edge: {cut} by default, {kept} with whole_paths");
+    assert!(cut > 0.1 && kept < 0.06, "paths at the edge: {cut} with cut paths, {kept} with whole_paths");
     let fast = |d: &Path| dataset_stats(d).unwrap().speed.mean;
-    assert!(fast(&whole) < fast(dir), "the cut samples are the fast ones");
+    assert!(fast(&whole_dir) < fast(&cut_dir), "the cut samples are the fast ones");
 }
 
 #[test]
@@ -332,12 +338,12 @@ fn realism_groups_partition_the_samples_and_agree_with_them() {
                     "edge" => i.sample.path_at_edge() == (g.name == "path at its edge"),
                     _ => {
                         let v = i.info.speed_mps.unwrap();
-                        let band = if v <= 4.0 {
-                            "v ≤ 4 m/s"
-                        } else if v < 8.0 {
-                            "4 < v < 8 m/s"
+                        let band = if v <= 3.5 {
+                            "v ≤ 3.5 m/s"
+                        } else if v < 5.5 {
+                            "3.5 < v < 5.5 m/s"
                         } else {
-                            "v ≥ 8 m/s"
+                            "v ≥ 5.5 m/s"
                         };
                         band == g.name
                     }
@@ -357,5 +363,5 @@ fn realism_groups_partition_the_samples_and_agree_with_them() {
     let expected: f64 = items.iter().map(|i| diffs[i.info.id.as_str()] * i.sample.future.cells.len() as f64).sum();
     assert!((total - expected).abs() < 1e-6 * expected.abs().max(1.0), "{total} vs {expected}");
     let bands: Vec<&str> = r.by_speed.iter().map(|g| g.name.as_str()).collect();
-    assert!(bands.windows(2).all(|w| w[0] != "v ≥ 8 m/s" && w[1] != "v ≤ 4 m/s"), "slow to fast: {bands:?}");
+    assert!(bands.windows(2).all(|w| w[0] != "v ≥ 5.5 m/s" && w[1] != "v ≤ 3.5 m/s"), "slow to fast: {bands:?}");
 }

@@ -745,16 +745,17 @@ mod tests {
         assert!(ps >= 0.5, "slow drivers turned {ps}");
         assert!(pf <= 0.1, "fast drivers turned {pf}");
         // The mechanism: braking for the right-angle branch and speeding up again costs a
-        // racer seconds and an explorer next to nothing.
+        // racer, who minds the time (`hurry`), several units of utility and an explorer next
+        // to nothing.
         let c = GeneratorConfig::default();
-        let loss = |r: &Route| {
+        let loss = |r: &Route, p: &DriverProfile| {
             let j = &r.junctions[0];
             let u = j.options.iter().find(|o| o.angle.abs() > 1.0).unwrap().turn_speed;
             let v = j.decision_speed;
-            (v - u).max(0.0).powi(2) / (2.0 * v) * (1.0 / c.driving.comfort_brake + 1.0 / c.vehicle.max_accel)
+            p.hurry * (v - u).max(0.0).powi(2) / (2.0 * v) * (1.0 / c.driving.comfort_brake + 1.0 / c.vehicle.max_accel)
         };
-        assert!(fast.iter().all(|r| loss(r) > 1.0), "racers lose little");
-        assert!(slow.iter().all(|r| loss(r) < 0.1), "explorers lose much");
+        assert!(fast.iter().all(|r| loss(r, &profile("racer")) > 3.0), "racers lose little");
+        assert!(slow.iter().all(|r| loss(r, &profile("explorer")) < 0.1), "explorers lose much");
     }
 
     #[test]
