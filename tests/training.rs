@@ -44,7 +44,9 @@ fn validation_nll_falls_below_the_uniform_policy() {
         val.iter().map(|i| kinirl::evaluate::uniform_nll(i.sample.future.cells.len())).sum::<f64>() / val.len() as f64;
     eprintln!("validation NLL {before:.3} → {:.3}; uniform {uniform:.3}", summary.best_val_nll);
     // 100 steps at batch 8 learn the kinematics and little of the terrain yet: measured
-    // 1.471 → 0.917 against the uniform policy's 1.332 on this set. (With 200 samples the
+    // 1.440 → 1.173 against the uniform policy's 1.312 on this set (1.471 → 0.917 against
+    // 1.332 on the benchmark before whole paths and slower drivers, whose longer futures
+    // were mostly straight ahead). (With 200 samples the
     // validation split was one or two scenes, and its NLL wandered above 1.5.)
     assert!(summary.best_val_nll < uniform - 0.02, "{} vs uniform {uniform}", summary.best_val_nll);
     assert!(summary.best_val_nll < before - 0.1, "{} vs {before} before training", summary.best_val_nll);
