@@ -544,6 +544,7 @@ fn measure(s: &Sample) -> Measured {
     push("kinematics", "future cells".into(), fnn);
     push("kinematics", "future duration, s".into(), fd);
     push("kinematics", "future chord speed, m/s".into(), fv);
+    push("kinematics", "future over past chord speed".into(), fv / pv);
     let k = kinematics(&s.past.cells, rows, cols, CurvatureSign::Authors);
     push("kinematics", "|κ| channel".into(), k.kappa.abs());
     push("kinematics", "speed channel √(vx² + vy²)".into(), k.vx.hypot(k.vy));
