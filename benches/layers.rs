@@ -5,10 +5,11 @@
 //! fraction of a large GEMM through the same `gemm` timed in the same run — so that profiles
 //! taken on different CPUs can be compared.
 //!
-//! Run: `cargo bench --bench layers` (about a minute). The first layer's dX is not needed in
+//! Run: `cargo bench --bench layers` (about a minute; `-- f4x4` for Winograd F(4×4, 3×3) in the
+//! wide layers). The first layer's dX is not needed in
 //! training (its input is data) and is shown for completeness only.
 
-use kinirl::autograd::conv;
+use kinirl::autograd::{conv, WinogradTile};
 use kinirl::gemm::{gemm, Trans};
 use kinirl::nn::network::ConvLayer;
 use kinirl::nn::{InitScheme, Network, NetworkConfig};
@@ -55,7 +56,10 @@ fn main() {
         let peak = 2.0 * (n * n * n) as f64 / t / 1e9;
         println!("reference: gemm {n}³ f32, one thread: {peak:.1} GFLOP/s");
 
-        let net = Network::new(NetworkConfig::default(), InitScheme::Authors, 0).expect("network");
+        let winograd = if std::env::args().any(|a| a == "f4x4") { WinogradTile::F4x4 } else { WinogradTile::F2x2 };
+        println!("Winograd {winograd:?} in the wide 3×3 layers");
+        let config = NetworkConfig { winograd, ..NetworkConfig::default() };
+        let net = Network::new(config, InitScheme::Authors, 0).expect("network");
         let layers: Vec<&ConvLayer> = net.stage_one.iter().chain(&net.stage_two).collect();
         // Per layer: forward, dX and dW seconds.
         let mut times = Vec::new();

@@ -5,9 +5,11 @@
 //!
 //! The data is a small synthetic set generated into a temporary directory first.
 //!
-//! Run: `cargo bench --bench train_step`.
+//! Run: `cargo bench --bench train_step` (`-- ours` for ours alone, `ours_f4x4` for ours with
+//! Winograd F(4×4, 3×3) in the wide layers).
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use kinirl::autograd::WinogradTile;
 use kinirl::config::RunConfig;
 use kinirl::data::dataset::Dataset;
 use kinirl::data::sample::PathPolicy;
@@ -27,11 +29,16 @@ fn bench(c: &mut Criterion) {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("thread pool");
     let mut group = c.benchmark_group("train_step");
     group.sample_size(10);
-    for method in [MethodKind::Ours, MethodKind::Bc] {
-        let label = method.name();
+    // `ours_f4x4`: ours with Winograd F(4×4, 3×3) in the wide layers (`network.winograd`).
+    for (method, winograd, label) in [
+        (MethodKind::Ours, WinogradTile::F2x2, MethodKind::Ours.name().to_string()),
+        (MethodKind::Ours, WinogradTile::F4x4, format!("{}_f4x4", MethodKind::Ours.name())),
+        (MethodKind::Bc, WinogradTile::F2x2, MethodKind::Bc.name().to_string()),
+    ] {
         let out = dir.join(format!("run-{label}"));
-        let mut trainer =
-            Trainer::new(&data, method, RunConfig::default(), 0, &out, serde_json::json!({})).expect("trainer");
+        let mut config = RunConfig::default();
+        config.network.winograd = winograd;
+        let mut trainer = Trainer::new(&data, method, config, 0, &out, serde_json::json!({})).expect("trainer");
         group.bench_function(format!("{label}/batch16_80x80/1thread"), |b| {
             b.iter(|| pool.install(|| trainer.train_step().expect("step")))
         });

@@ -5,6 +5,7 @@
 
 mod common;
 
+use kinirl::autograd::WinogradTile;
 use kinirl::data::features::{input_channels, FeatureConfig, Normalisation};
 use kinirl::data::sample::{PathPolicy, Sample};
 use kinirl::mdp::Grid;
@@ -12,7 +13,7 @@ use kinirl::mdp::Grid;
 // Tolerances: about 10× the errors achieved (measured on this code; the golden file is float64
 // numpy, kinirl computes the network in float32 and the MDP in float64), so that a regression
 // of an order of magnitude fails. Achieved: κ 4.1e-8; input channels 2.6e-7 (channel 5, the
-// κ map, 6.9e-8); reward 3.6e-7; value 8.8e-7; visitation 1.15e-6; NLL 7.8e-8.
+// κ map, 6.9e-8); reward 3.6e-7 (6.5e-7 with Winograd F(4×4, 3×3)); value 8.8e-7; visitation 1.15e-6; NLL 7.8e-8.
 /// κ (absolute).
 const KAPPA_TOL: f64 = 5e-7;
 /// Every input channel (max abs).
@@ -102,13 +103,16 @@ fn authors_network_reproduces_the_golden_reward() {
     use kinirl::nn::NetworkConfig;
     let Some(dir) = common::reference_dir("authors_network_reproduces_the_golden_reward") else { return };
     let golden = common::golden(&dir);
-    let net = load_weights(&dir.join("upstream-example/example_weights6.34.pth"), &NetworkConfig::default()).unwrap();
     let input: Vec<f32> = common::flat(&golden["input_channels"]).iter().map(|&v| v as f32).collect();
     let input = kinirl::Tensor::from_vec(&[1, 10, 80, 80], input).unwrap();
-    let reward: Vec<f64> = net.predict(&input).unwrap().data().iter().map(|&v| v as f64).collect();
-    let err = common::max_abs_diff(&reward, &common::flat(&golden["reward"]));
-    eprintln!("reward from golden input: max abs error {err:.3e}");
-    assert!(err <= REWARD_TOL, "reward error {err}");
+    for (winograd, tol) in [(WinogradTile::F2x2, REWARD_TOL), (WinogradTile::F4x4, REWARD_TOL)] {
+        let config = NetworkConfig { winograd, ..NetworkConfig::default() };
+        let net = load_weights(&dir.join("upstream-example/example_weights6.34.pth"), &config).unwrap();
+        let reward: Vec<f64> = net.predict(&input).unwrap().data().iter().map(|&v| v as f64).collect();
+        let err = common::max_abs_diff(&reward, &common::flat(&golden["reward"]));
+        eprintln!("reward from golden input, Winograd {winograd:?}: max abs error {err:.3e}");
+        assert!(err <= tol, "reward error {err} with {winograd:?}");
+    }
 }
 
 /// `kinirl predict` on the raw files prints the golden NLL.

@@ -5,7 +5,7 @@
 //! variant would ever be tested.
 
 use kinirl::autograd::conv::{self, Conv2dParams};
-use kinirl::autograd::PadMode;
+use kinirl::autograd::{PadMode, WinogradTile};
 use kinirl::mdp::{svf, value_iteration, Backup, Grid, Policy, Sweep, ValueIterationConfig};
 use kinirl::simd::{self, Level};
 use kinirl::Tensor;
@@ -32,14 +32,17 @@ fn outputs() -> Vec<u64> {
         Tensor::from_vec(shape, (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect()).unwrap()
     };
     // The wide dilated 3×3 layers take the Winograd path (Cin ≥ 16), with reflection and zero
-    // padding; the narrow 3×3 layer and the 1×1 layers the im2col and direct paths.
-    for (cin, kernel, dilation, pad, pad_mode) in [
-        (16, 3, 2, 2, PadMode::Reflect),
-        (16, 3, 5, 5, PadMode::Zero),
-        (5, 3, 1, 1, PadMode::Zero),
-        (16, 1, 1, 0, PadMode::Zero),
+    // padding, with either Winograd algorithm; the narrow 3×3 layer and the 1×1 layers the
+    // im2col and direct paths.
+    for (cin, kernel, dilation, pad, pad_mode, winograd) in [
+        (16, 3, 2, 2, PadMode::Reflect, WinogradTile::F2x2),
+        (16, 3, 5, 5, PadMode::Zero, WinogradTile::F2x2),
+        (16, 3, 2, 2, PadMode::Reflect, WinogradTile::F4x4),
+        (16, 3, 5, 5, PadMode::Zero, WinogradTile::F4x4),
+        (5, 3, 1, 1, PadMode::Zero, WinogradTile::F2x2),
+        (16, 1, 1, 0, PadMode::Zero, WinogradTile::F2x2),
     ] {
-        let p = Conv2dParams { kernel, dilation, pad, pad_mode, relu: true };
+        let p = Conv2dParams { kernel, dilation, pad, pad_mode, relu: true, winograd };
         let (x, w, b) = (t(&[2, cin, 19, 23]), t(&[8, cin, kernel, kernel]), t(&[8]));
         let y = conv::forward(&x, &w, Some(&b), p).unwrap();
         let dy = t(y.shape());

@@ -11,7 +11,8 @@
 //!
 //! * **Winograd F(2×2, 3×3)** (3×3 kernels on wide inputs, `Cin ≥ 16`: the dilated layers of
 //!   stage one): 16 GEMMs over transformed tiles, 2.25× fewer multiply-adds than the direct
-//!   sum; see [`super::winograd`];
+//!   sum; or, if [`Conv2dParams::winograd`] asks for it, F(4×4, 3×3): 36 GEMMs, 4× fewer; see
+//!   [`super::winograd`];
 //! * **im2col** (every other kernel, and narrow inputs such as the 5 environment channels),
 //!   over tiles sized to stay in cache:
 //!   `y_tile = W (Cout × K) · col_tile (K × T)`, `K = Cin·k·k`, with
@@ -26,7 +27,7 @@
 //! are tested against is at the end of the module.
 
 use super::pad::{self, PadMode};
-use super::winograd::Plan;
+use super::winograd::{Plan, WinogradTile};
 use crate::error::{Error, Result};
 use crate::gemm::{gemm, gemm_strided, Trans};
 use crate::simd::simd_dispatch;
@@ -47,12 +48,16 @@ pub struct Conv2dParams {
     pub pad_mode: PadMode,
     /// Whether a ReLU follows (fused).
     pub relu: bool,
+    /// The Winograd algorithm, where the Winograd path applies (see the module documentation);
+    /// it changes the rounding only.
+    #[serde(default)]
+    pub winograd: WinogradTile,
 }
 
 impl Conv2dParams {
     /// A plain convolution: no padding, no activation.
     pub fn plain(kernel: usize, dilation: usize) -> Self {
-        Conv2dParams { kernel, dilation, pad: 0, pad_mode: PadMode::Zero, relu: false }
+        Conv2dParams { kernel, dilation, pad: 0, pad_mode: PadMode::Zero, relu: false, winograd: WinogradTile::F2x2 }
     }
 
     /// Extent of the kernel's footprint: `d·(k − 1) + 1`.
@@ -537,7 +542,8 @@ mod tests {
                         for (pad, pad_mode, relu) in
                             [(0, PadMode::Zero, false), (dilation, PadMode::Reflect, true), (1, PadMode::Zero, true)]
                         {
-                            let p = Conv2dParams { kernel, dilation, pad, pad_mode, relu };
+                            let p =
+                                Conv2dParams { kernel, dilation, pad, pad_mode, relu, winograd: WinogradTile::F2x2 };
                             if p.out_len(h).is_none() || p.out_len(w).is_none() {
                                 continue;
                             }
@@ -556,33 +562,42 @@ mod tests {
     }
 
     /// The Winograd path (3×3 on wide inputs) against the oracle: output sizes that are and
-    /// are not multiples of `2d`, inputs spanning several blocks of tile rows; and a wide 5×5
+    /// are not multiples of `m·d`, inputs spanning several blocks of tile rows, both algorithms; and a wide 5×5
     /// kernel, which takes im2col.
     #[test]
     fn winograd_path_matches_the_oracle() {
         let mut tested = 0;
-        for &dilation in &[1usize, 2, 5] {
-            for &(h, w, n) in &[(11usize, 13usize, 2usize), (37, 30, 1)] {
-                for (pad, pad_mode, relu) in
-                    [(0, PadMode::Zero, false), (dilation, PadMode::Reflect, true), (1, PadMode::Zero, true)]
-                {
-                    let p = Conv2dParams { kernel: 3, dilation, pad, pad_mode, relu };
-                    if p.out_len(h).is_none() || p.out_len(w).is_none() {
-                        continue;
+        for (winograd, tol) in [(WinogradTile::F2x2, 1e-11), (WinogradTile::F4x4, 1e-10)] {
+            for &dilation in &[1usize, 2, 5] {
+                for &(h, w, n) in &[(11usize, 13usize, 2usize), (37, 30, 1)] {
+                    for (pad, pad_mode, relu) in
+                        [(0, PadMode::Zero, false), (dilation, PadMode::Reflect, true), (1, PadMode::Zero, true)]
+                    {
+                        let p = Conv2dParams { kernel: 3, dilation, pad, pad_mode, relu, winograd };
+                        if p.out_len(h).is_none() || p.out_len(w).is_none() {
+                            continue;
+                        }
+                        let (cin, cout) = (WINOGRAD_MIN_CIN + 1, 5);
+                        let seed = (dilation * 100 + h + pad) as u64;
+                        let x = random(&[n, cin, h, w], seed);
+                        let wt = random(&[cout, cin, 3, 3], seed + 1);
+                        let b = random(&[cout], seed + 3);
+                        assert!(p.check(&x, &wt, Some(&b)).unwrap().winograd());
+                        assert_matches_oracle(&x, &wt, &b, p, seed + 2, tol);
+                        tested += 1;
                     }
-                    let (cin, cout) = (WINOGRAD_MIN_CIN + 1, 5);
-                    let seed = (dilation * 100 + h + pad) as u64;
-                    let x = random(&[n, cin, h, w], seed);
-                    let wt = random(&[cout, cin, 3, 3], seed + 1);
-                    let b = random(&[cout], seed + 3);
-                    assert!(p.check(&x, &wt, Some(&b)).unwrap().winograd());
-                    assert_matches_oracle(&x, &wt, &b, p, seed + 2, 1e-11);
-                    tested += 1;
                 }
             }
         }
-        assert!(tested >= 15, "only {tested} configurations");
-        let p = Conv2dParams { kernel: 5, dilation: 2, pad: 4, pad_mode: PadMode::Reflect, relu: true };
+        assert!(tested >= 30, "only {tested} configurations");
+        let p = Conv2dParams {
+            kernel: 5,
+            dilation: 2,
+            pad: 4,
+            pad_mode: PadMode::Reflect,
+            relu: true,
+            winograd: WinogradTile::F2x2,
+        };
         let (x, wt, b) = (random(&[2, 17, 12, 9], 1), random(&[3, 17, 5, 5], 2), random(&[3], 3));
         assert!(!p.check(&x, &wt, Some(&b)).unwrap().winograd());
         assert_matches_oracle(&x, &wt, &b, p, 4, 1e-11);
@@ -590,7 +605,14 @@ mod tests {
 
     #[test]
     fn the_paper_layers_take_the_intended_paths() {
-        let p = |d: usize| Conv2dParams { kernel: 3, dilation: d, pad: d, pad_mode: PadMode::Reflect, relu: true };
+        let p = |d: usize| Conv2dParams {
+            kernel: 3,
+            dilation: d,
+            pad: d,
+            pad_mode: PadMode::Reflect,
+            relu: true,
+            winograd: WinogradTile::F2x2,
+        };
         // The 5-channel first layer: im2col, over several row tiles of an 80 × 80 sample.
         let (x, w) = (Tensor::<f32>::zeros(&[1, 5, 80, 80]), Tensor::<f32>::zeros(&[64, 5, 3, 3]));
         let g = p(1).check(&x, &w, None).unwrap();
@@ -605,7 +627,14 @@ mod tests {
 
     #[test]
     fn single_precision_matches_double() {
-        let p = Conv2dParams { kernel: 3, dilation: 2, pad: 2, pad_mode: PadMode::Reflect, relu: true };
+        let p = Conv2dParams {
+            kernel: 3,
+            dilation: 2,
+            pad: 2,
+            pad_mode: PadMode::Reflect,
+            relu: true,
+            winograd: WinogradTile::F2x2,
+        };
         let x = random(&[2, 3, 9, 10], 5);
         let w = random(&[4, 3, 3, 3], 6);
         let y64 = forward(&x, &w, None, p).unwrap();

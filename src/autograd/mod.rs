@@ -25,6 +25,7 @@ use crate::tensor::{Float, Tensor};
 pub use conv::Conv2dParams;
 pub use pad::PadMode;
 use std::fmt;
+pub use winograd::WinogradTile;
 
 /// A handle to a node on a [`Tape`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -609,7 +610,14 @@ mod tests {
             let mut t = Tape::<f64>::new();
             let (x, w, b) = (t.param(x0.clone(), "x"), t.param(w0.clone(), "w"), t.param(b0.clone(), "b"));
             let y = if fused {
-                let p = Conv2dParams { kernel: 3, dilation: 2, pad: 2, pad_mode: PadMode::Reflect, relu: true };
+                let p = Conv2dParams {
+                    kernel: 3,
+                    dilation: 2,
+                    pad: 2,
+                    pad_mode: PadMode::Reflect,
+                    relu: true,
+                    winograd: WinogradTile::F2x2,
+                };
                 t.conv2d(x, w, Some(b), p).unwrap()
             } else {
                 let xp = t.pad(x, 2, PadMode::Reflect).unwrap();

@@ -1,32 +1,48 @@
-//! Winograd's minimal filtering F(2×2, 3×3) for the wide dilated 3×3 convolutions of stage one
-//! (Lavin & Gray, "Fast algorithms for convolutional neural networks", CVPR 2016).
+//! Winograd's minimal filtering F(m×m, 3×3) for the wide dilated 3×3 convolutions of stage one
+//! (Lavin & Gray, "Fast algorithms for convolutional neural networks", CVPR 2016), with tiles of
+//! m = 2 (the default, [`WinogradTile::F2x2`]) or m = 4 ([`WinogradTile::F4x4`]) outputs a side.
 //!
-//! A 2×2 block of outputs `y[oy + d·a, ox + d·b]` (a, b ∈ {0, 1}) of a 3×3 convolution with
-//! dilation `d` reads the 4×4 input patch `X[i][j] = pad(x)[oy + d·i, ox + d·j]` and equals
-//! `Aᵀ [(G w Gᵀ) ⊙ (Bᵀ X B)] A`: 16 multiplications per input channel instead of 36. Summed over
-//! input channels, the 16 elementwise products become 16 GEMMs
+//! An m×m block of outputs `y[oy + d·a, ox + d·b]` (a, b < m) of a 3×3 convolution with
+//! dilation `d` reads the n×n input patch `X[i][j] = pad(x)[oy + d·i, ox + d·j]` (n = m + 2) and
+//! equals `Aᵀ [(G w Gᵀ) ⊙ (Bᵀ X B)] A`: n² multiplications per input channel instead of 9m².
+//! Summed over input channels, the n² elementwise products become n² GEMMs
 //! `M_ξ (Cout × T) = U_ξ (Cout × Cin) · V_ξ (Cin × T)` over `T` tiles, with `U = G w Gᵀ` and
-//! `V = Bᵀ X B` — 2.25× fewer multiply-adds than the direct convolution. The transforms are exact
-//! identities; in floating point the result differs from the direct sum by rounding only, as the
-//! kernel tests against the direct-loop oracle check.
+//! `V = Bᵀ X B` — 2.25× (m = 2) or 4× (m = 4) fewer multiply-adds than the direct convolution.
+//! The transforms are exact identities; in floating point the result differs from the direct sum
+//! by rounding only, as the kernel tests against the direct-loop oracle check. F(4×4, 3×3)'s
+//! transforms have larger coefficients (its points are 0, ±1, ±2 and ∞), so its rounding error
+//! is larger: on the authors' golden example, in single precision, the reward is off by 6.5e-7
+//! against 3.6e-7 with F(2×2, 3×3) (`tests/reference_fidelity.rs`).
 //!
 //! The backward pass is the exact adjoint of these linear maps: `dM = A dY Aᵀ`,
 //! `dU_ξ = Σ_tiles dM_ξ V_ξᵀ`, `dw = Gᵀ dU G`, `dV_ξ = U_ξᵀ dM_ξ`, and `B dV Bᵀ` added into the
 //! overlapping input patches.
 //!
-//! **Layout.** Tile origins are the coordinates in the first half of their run of `2d`
-//! (`oy mod 2d < d`). Each axis of the padded input, and of the output, is stored *split*:
-//! coordinate `2d·m + d·s + ρ` (ρ < d) at `s·half + d·m + ρ`. Then element `(i, j)` of the patches
-//! of one row of tiles is one contiguous run, and every transform is a vectorisable loop over
-//! such runs. Outputs are rounded up to a multiple of `2d`, reading zeros past the padded input;
-//! the extra outputs are dropped. Tiles are processed a few tile rows at a time, so that the
-//! transformed blocks stay in cache.
+//! **Layout.** Tile origins are the coordinates in the first `d` of their run of `m·d`
+//! (`oy mod m·d < d`). Each axis of the padded input, and of the output, is stored *split* into
+//! `m` parts: coordinate `m·d·k + d·s + ρ` (ρ < d, s < m) at `s·part + d·k + ρ`. Then element
+//! `(i, j)` of the patches of one row of tiles is one contiguous run, and every transform is a
+//! vectorisable loop over such runs. Outputs are rounded up to a multiple of `m·d`, reading zeros
+//! past the padded input; the extra outputs are dropped. Tiles are processed a few tile rows at a
+//! time, so that the transformed blocks stay in cache.
 
 use super::conv::Geometry;
 use super::pad;
 use crate::gemm::{gemm, Trans};
 use crate::simd::simd_dispatch;
 use crate::tensor::{Float, Tensor};
+use serde::{Deserialize, Serialize};
+
+/// Which Winograd algorithm the wide 3×3 layers use.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WinogradTile {
+    /// F(2×2, 3×3): 16 GEMMs, 2.25× fewer multiply-adds than the direct sum (the default).
+    #[default]
+    F2x2,
+    /// F(4×4, 3×3): 36 GEMMs, 4× fewer multiply-adds, a larger rounding error.
+    F4x4,
+}
 
 /// Tiles per block of GEMMs (rounded to whole tile rows).
 const BLOCK_TILES: usize = 128;
@@ -34,31 +50,25 @@ const BLOCK_TILES: usize = 128;
 /// `W` values of one transform entry, processed as one vector.
 type Lane<T, const W: usize> = [T; W];
 
-/// A 1-d transform of the algorithm, from `COLS` values to `ROWS` values (at most 4; the
+/// A 1-d transform of the algorithm, from `COLS` values to `ROWS` values (at most `N`; the
 /// unused entries of the arrays are ignored and left zero).
-trait Transform {
+trait Transform<const N: usize> {
     const ROWS: usize;
     const COLS: usize;
 
-    fn one<T: Float, const W: usize>(x: &[Lane<T, W>; 4]) -> [Lane<T, W>; 4];
+    fn one<T: Float, const W: usize>(x: &[Lane<T, W>; N]) -> [Lane<T, W>; N];
+}
 
-    /// The 2-d transform `M X Mᵀ` of a `COLS × COLS` block into a `ROWS × ROWS` block.
-    #[inline(always)]
-    fn two<T: Float, const W: usize>(x: &[[Lane<T, W>; 4]; 4]) -> [[Lane<T, W>; 4]; 4] {
-        let zero = [[T::ZERO; W]; 4];
-        let mut rows = [zero; 4];
-        for i in 0..Self::COLS {
-            rows[i] = Self::one(&x[i]);
-        }
-        let mut out = [zero; 4];
-        for b in 0..Self::ROWS {
-            let col = Self::one(&[rows[0][b], rows[1][b], rows[2][b], rows[3][b]]);
-            for a in 0..Self::ROWS {
-                out[a][b] = col[a];
-            }
-        }
-        out
-    }
+/// One of the algorithms: `M` outputs a tile side from patches of `N = M + 2`, and its six
+/// transforms (each the adjoint of its partner).
+trait Scheme<const N: usize> {
+    const M: usize;
+    type Bt: Transform<N>;
+    type B: Transform<N>;
+    type G: Transform<N>;
+    type Gt: Transform<N>;
+    type At: Transform<N>;
+    type A: Transform<N>;
 }
 
 #[inline(always)]
@@ -79,17 +89,33 @@ fn sub<T: Float, const W: usize>(a: Lane<T, W>, b: Lane<T, W>) -> Lane<T, W> {
 }
 #[inline(always)]
 fn half<T: Float, const W: usize>(a: Lane<T, W>) -> Lane<T, W> {
-    let h = T::from_f64(0.5);
-    lanes(a, a, |x, _| h * x)
+    scale(a, 0.5)
+}
+#[inline(always)]
+fn scale<T: Float, const W: usize>(a: Lane<T, W>, c: f64) -> Lane<T, W> {
+    let c = T::from_f64(c);
+    lanes(a, a, |x, _| c * x)
 }
 #[inline(always)]
 fn neg<T: Float, const W: usize>(a: Lane<T, W>) -> Lane<T, W> {
     lanes(a, a, |x, _| -x)
 }
 
+/// F(2×2, 3×3).
+struct F2;
+impl Scheme<4> for F2 {
+    const M: usize = 2;
+    type Bt = Bt2;
+    type B = B2;
+    type G = G2;
+    type Gt = Gt2;
+    type At = At2;
+    type A = A2;
+}
+
 /// `Bᵀ = [1 0 −1 0; 0 1 1 0; 0 −1 1 0; 0 1 0 −1]`: input patch → transformed patch.
-struct Bt;
-impl Transform for Bt {
+struct Bt2;
+impl Transform<4> for Bt2 {
     const ROWS: usize = 4;
     const COLS: usize = 4;
     #[inline(always)]
@@ -98,9 +124,9 @@ impl Transform for Bt {
     }
 }
 
-/// `B`, the adjoint of [`Bt`]: transformed-patch gradient → input-patch gradient.
-struct B;
-impl Transform for B {
+/// `B`, the adjoint of [`Bt2`]: transformed-patch gradient → input-patch gradient.
+struct B2;
+impl Transform<4> for B2 {
     const ROWS: usize = 4;
     const COLS: usize = 4;
     #[inline(always)]
@@ -110,8 +136,8 @@ impl Transform for B {
 }
 
 /// `G = [1 0 0; ½ ½ ½; ½ −½ ½; 0 0 1]`: 3×3 filter → transformed filter.
-struct G;
-impl Transform for G {
+struct G2;
+impl Transform<4> for G2 {
     const ROWS: usize = 4;
     const COLS: usize = 3;
     #[inline(always)]
@@ -121,9 +147,9 @@ impl Transform for G {
     }
 }
 
-/// `Gᵀ`, the adjoint of [`G`]: transformed-filter gradient → filter gradient.
-struct Gt;
-impl Transform for Gt {
+/// `Gᵀ`, the adjoint of [`G2`]: transformed-filter gradient → filter gradient.
+struct Gt2;
+impl Transform<4> for Gt2 {
     const ROWS: usize = 3;
     const COLS: usize = 4;
     #[inline(always)]
@@ -134,8 +160,8 @@ impl Transform for Gt {
 }
 
 /// `Aᵀ = [1 1 1 0; 0 1 −1 −1]`: transformed product → 2×2 outputs.
-struct At;
-impl Transform for At {
+struct At2;
+impl Transform<4> for At2 {
     const ROWS: usize = 2;
     const COLS: usize = 4;
     #[inline(always)]
@@ -145,9 +171,9 @@ impl Transform for At {
     }
 }
 
-/// `A`, the adjoint of [`At`]: output gradient → transformed-product gradient.
-struct A;
-impl Transform for A {
+/// `A`, the adjoint of [`At2`]: output gradient → transformed-product gradient.
+struct A2;
+impl Transform<4> for A2 {
     const ROWS: usize = 4;
     const COLS: usize = 2;
     #[inline(always)]
@@ -156,134 +182,281 @@ impl Transform for A {
     }
 }
 
-/// [`Transform::two`] on `W` values from offset `c` of each run: reads `x[xoff[4i + j] + c..]`,
-/// writes (or, if `ADD`, adds to) `out[ooff[4a + b] + c..]`. Stores go in order, so runs of
-/// `out` may overlap.
+/// F(4×4, 3×3), at the points 0, 1, −1, 2, −2 and ∞ (Lavin & Gray's matrices).
+struct F4;
+impl Scheme<6> for F4 {
+    const M: usize = 4;
+    type Bt = Bt4;
+    type B = B4;
+    type G = G4;
+    type Gt = Gt4;
+    type At = At4;
+    type A = A4;
+}
+
+/// `Bᵀ = [4 0 −5 0 1 0; 0 −4 −4 1 1 0; 0 4 −4 −1 1 0; 0 −2 −1 2 1 0; 0 2 −1 −2 1 0;
+/// 0 4 0 −5 0 1]`: input patch → transformed patch.
+struct Bt4;
+impl Transform<6> for Bt4 {
+    const ROWS: usize = 6;
+    const COLS: usize = 6;
+    #[inline(always)]
+    fn one<T: Float, const W: usize>(x: &[Lane<T, W>; 6]) -> [Lane<T, W>; 6] {
+        let (a, b) = (sub(x[4], scale(x[2], 4.0)), sub(x[3], scale(x[1], 4.0)));
+        let (c, e) = (sub(x[4], x[2]), scale(sub(x[3], x[1]), 2.0));
+        [
+            add(sub(scale(x[0], 4.0), scale(x[2], 5.0)), x[4]),
+            add(a, b),
+            sub(a, b),
+            add(c, e),
+            sub(c, e),
+            add(sub(scale(x[1], 4.0), scale(x[3], 5.0)), x[5]),
+        ]
+    }
+}
+
+/// `B`, the adjoint of [`Bt4`]: transformed-patch gradient → input-patch gradient.
+struct B4;
+impl Transform<6> for B4 {
+    const ROWS: usize = 6;
+    const COLS: usize = 6;
+    #[inline(always)]
+    fn one<T: Float, const W: usize>(v: &[Lane<T, W>; 6]) -> [Lane<T, W>; 6] {
+        let (p, q) = (add(v[1], v[2]), sub(v[2], v[1]));
+        let (r, t) = (add(v[3], v[4]), sub(v[4], v[3]));
+        [
+            scale(v[0], 4.0),
+            add(add(scale(q, 4.0), scale(t, 2.0)), scale(v[5], 4.0)),
+            sub(sub(neg(scale(v[0], 5.0)), scale(p, 4.0)), r),
+            sub(sub(neg(q), scale(t, 2.0)), scale(v[5], 5.0)),
+            add(add(v[0], p), r),
+            v[5],
+        ]
+    }
+}
+
+/// `G = [¼ 0 0; −⅙ −⅙ −⅙; −⅙ ⅙ −⅙; 1/24 1/12 ⅙; 1/24 −1/12 ⅙; 0 0 1]`: 3×3 filter →
+/// transformed filter.
+struct G4;
+impl Transform<6> for G4 {
+    const ROWS: usize = 6;
+    const COLS: usize = 3;
+    #[inline(always)]
+    fn one<T: Float, const W: usize>(g: &[Lane<T, W>; 6]) -> [Lane<T, W>; 6] {
+        let s = add(g[0], g[2]);
+        let w = add(scale(g[0], 0.25), g[2]);
+        [
+            scale(g[0], 0.25),
+            scale(add(s, g[1]), -1.0 / 6.0),
+            scale(sub(s, g[1]), -1.0 / 6.0),
+            scale(add(w, half(g[1])), 1.0 / 6.0),
+            scale(sub(w, half(g[1])), 1.0 / 6.0),
+            g[2],
+        ]
+    }
+}
+
+/// `Gᵀ`, the adjoint of [`G4`]: transformed-filter gradient → filter gradient.
+struct Gt4;
+impl Transform<6> for Gt4 {
+    const ROWS: usize = 3;
+    const COLS: usize = 6;
+    #[inline(always)]
+    fn one<T: Float, const W: usize>(u: &[Lane<T, W>; 6]) -> [Lane<T, W>; 6] {
+        let (p, q) = (add(u[1], u[2]), add(u[3], u[4]));
+        let z = [T::ZERO; W];
+        [
+            add(sub(scale(u[0], 0.25), scale(p, 1.0 / 6.0)), scale(q, 1.0 / 24.0)),
+            add(scale(sub(u[2], u[1]), 1.0 / 6.0), scale(sub(u[3], u[4]), 1.0 / 12.0)),
+            add(scale(sub(q, p), 1.0 / 6.0), u[5]),
+            z,
+            z,
+            z,
+        ]
+    }
+}
+
+/// `Aᵀ = [1 1 1 1 1 0; 0 1 −1 2 −2 0; 0 1 1 4 4 0; 0 1 −1 8 −8 1]`: transformed product →
+/// 4×4 outputs.
+struct At4;
+impl Transform<6> for At4 {
+    const ROWS: usize = 4;
+    const COLS: usize = 6;
+    #[inline(always)]
+    fn one<T: Float, const W: usize>(m: &[Lane<T, W>; 6]) -> [Lane<T, W>; 6] {
+        let (p, q) = (add(m[1], m[2]), sub(m[1], m[2]));
+        let (r, t) = (add(m[3], m[4]), sub(m[3], m[4]));
+        let z = [T::ZERO; W];
+        [add(add(m[0], p), r), add(q, scale(t, 2.0)), add(p, scale(r, 4.0)), add(add(q, scale(t, 8.0)), m[5]), z, z]
+    }
+}
+
+/// `A`, the adjoint of [`At4`]: output gradient → transformed-product gradient.
+struct A4;
+impl Transform<6> for A4 {
+    const ROWS: usize = 6;
+    const COLS: usize = 4;
+    #[inline(always)]
+    fn one<T: Float, const W: usize>(g: &[Lane<T, W>; 6]) -> [Lane<T, W>; 6] {
+        let (e, o) = (add(g[0], g[2]), add(g[1], g[3]));
+        let (e4, o8) = (add(g[0], scale(g[2], 4.0)), add(scale(g[1], 2.0), scale(g[3], 8.0)));
+        [g[0], add(e, o), sub(e, o), add(e4, o8), sub(e4, o8), g[3]]
+    }
+}
+
+/// The 2-d transform `M X Mᵀ` of a `COLS × COLS` block into a `ROWS × ROWS` block, on `W` values
+/// from offset `c` of each run: reads `x[xoff[i][j] + c..]`, writes (or, if `ADD`, adds to)
+/// `out[ooff[a][b] + c..]`. Rows are transformed as they are loaded and columns stored as they
+/// are transformed, so only one block of intermediate values is held. Stores go in order, so
+/// runs of `out` may overlap.
 #[inline(always)]
-fn chunk<Tr: Transform, T: Float, const ADD: bool, const W: usize>(
+fn chunk<Tr: Transform<N>, T: Float, const ADD: bool, const W: usize, const N: usize>(
     x: &[T],
-    xoff: &[usize; 16],
+    xoff: &[[usize; N]; N],
     out: &mut [T],
-    ooff: &[usize; 16],
+    ooff: &[[usize; N]; N],
     c: usize,
 ) {
-    let zero = [[T::ZERO; W]; 4];
-    let mut xin = [zero; 4];
+    let zero = [T::ZERO; W];
+    let mut rows = [[zero; N]; N];
     for i in 0..Tr::COLS {
+        let mut xin = [zero; N];
         for j in 0..Tr::COLS {
-            let at = xoff[4 * i + j] + c;
-            xin[i][j] = x[at..at + W].try_into().expect("W values");
+            let at = xoff[i][j] + c;
+            xin[j] = x[at..at + W].try_into().expect("W values");
         }
+        rows[i] = Tr::one(&xin);
     }
-    let y = Tr::two(&xin);
-    for a in 0..Tr::ROWS {
-        for b in 0..Tr::ROWS {
-            let at = ooff[4 * a + b] + c;
+    for b in 0..Tr::ROWS {
+        let col = Tr::one(&std::array::from_fn(|i| rows[i][b]));
+        for a in 0..Tr::ROWS {
+            let at = ooff[a][b] + c;
             let o: &mut Lane<T, W> = (&mut out[at..at + W]).try_into().expect("W values");
             if ADD {
                 for l in 0..W {
-                    o[l] += y[a][b][l];
+                    o[l] += col[a][l];
                 }
             } else {
-                *o = y[a][b];
+                *o = col[a];
             }
         }
     }
 }
 
 simd_dispatch! {
-    /// [`Transform::two`] elementwise over `runs` groups of runs of `n` values (see [`chunk`]),
-    /// 16, 8 or 1 at a time; group `k` reads at `xoff(k)` and writes at `ooff(k)`.
+    /// The 2-d transform (see [`chunk`]) elementwise over `runs` groups of runs of `n` values (see [`chunk`]),
+    /// 16 (for n ≤ 4), 8, 4 or 1 at a time; group `k` reads at `xoff(k)` and writes at `ooff(k)`.
     fn transform[
-        Tr: Transform, T: Float, const ADD: bool, X: Fn(usize) -> [usize; 16], O: Fn(usize) -> [usize; 16]
-    ][Tr, T, ADD, X, O](x: &[T], xoff: X, out: &mut [T], ooff: O, runs: usize, n: usize) -> () {
+        Tr: Transform<N>,
+        T: Float,
+        const ADD: bool,
+        const N: usize,
+        X: Fn(usize) -> [[usize; N]; N],
+        O: Fn(usize) -> [[usize; N]; N]
+    ][Tr, T, ADD, N, X, O](x: &[T], xoff: X, out: &mut [T], ooff: O, runs: usize, n: usize) -> () {
         for k in 0..runs {
             let (xo, oo) = (xoff(k), ooff(k));
             let mut c = 0;
-            while n - c >= 16 {
-                chunk::<Tr, T, ADD, 16>(x, &xo, out, &oo, c);
+            // 16 values at a time only for the small patches: n² vectors of 16 would not stay
+            // near the registers.
+            while N <= 4 && n - c >= 16 {
+                chunk::<Tr, T, ADD, 16, N>(x, &xo, out, &oo, c);
                 c += 16;
             }
-            if n - c >= 8 {
-                chunk::<Tr, T, ADD, 8>(x, &xo, out, &oo, c);
+            while n - c >= 8 {
+                chunk::<Tr, T, ADD, 8, N>(x, &xo, out, &oo, c);
                 c += 8;
             }
+            if n - c >= 4 {
+                chunk::<Tr, T, ADD, 4, N>(x, &xo, out, &oo, c);
+                c += 4;
+            }
             for c in c..n {
-                chunk::<Tr, T, ADD, 1>(x, &xo, out, &oo, c);
+                chunk::<Tr, T, ADD, 1, N>(x, &xo, out, &oo, c);
             }
         }
     }
 }
 
-/// The 16 offsets `f(i, j)` for `i, j < 4`.
+/// The offsets `f(i, j)` for `i, j < N`.
 #[inline(always)]
-fn offsets(f: impl Fn(usize, usize) -> usize) -> [usize; 16] {
-    std::array::from_fn(|k| f(k / 4, k % 4))
+fn offsets<const N: usize>(f: impl Fn(usize, usize) -> usize) -> [[usize; N]; N] {
+    std::array::from_fn(|i| std::array::from_fn(|j| f(i, j)))
 }
 
 /// One axis (rows or columns) of the tiling.
 #[derive(Clone, Copy, Debug)]
 struct Axis {
     d: usize,
-    /// Tiles along the axis (`d` per run of `2d` outputs).
+    /// Outputs per tile side.
+    m: usize,
+    /// Tiles along the axis (`d` per run of `m·d` outputs).
     tiles: usize,
-    /// Half the length of the split padded input axis.
-    half: usize,
+    /// The length of each of the `m` parts of the split padded input axis.
+    part: usize,
 }
 
-/// Position of `p = 2d·m + d·s + ρ` (ρ < d) on an axis split into halves of length `half`.
-fn split(p: usize, d: usize, half: usize) -> usize {
-    let (m, r) = (p / (2 * d), p % (2 * d));
-    (r / d) * half + m * d + r % d
+/// Position of `p = m·d·k + d·s + ρ` (ρ < d, s < m) on an axis split into `m` parts of length
+/// `part`.
+fn split(p: usize, d: usize, m: usize, part: usize) -> usize {
+    let (k, r) = (p / (m * d), p % (m * d));
+    (r / d) * part + k * d + r % d
 }
 
-/// Copies a row between its natural order and its split order (`split[split(p)] = row[p]` for
-/// every `p < row.len()` if `TO_SPLIT`, the reverse otherwise): whole runs of `d` at a time,
-/// with `d` a constant for the dilations the network uses.
-fn resplit<T: Copy, const TO_SPLIT: bool>(row: &mut [T], d: usize, half: usize, split_row: &mut [T]) {
+/// Copies a row between its natural order and its split order into `m` parts of length `part`
+/// (`split[split(p)] = row[p]` for every `p < row.len()` if `TO_SPLIT`, the reverse otherwise):
+/// whole runs of `d` at a time, with `d` a constant for the dilations the network uses.
+fn resplit<T: Copy, const TO_SPLIT: bool>(row: &mut [T], d: usize, m: usize, part: usize, split_row: &mut [T]) {
     match d {
-        1 => resplit_d::<T, TO_SPLIT, 1>(row, d, half, split_row),
-        2 => resplit_d::<T, TO_SPLIT, 2>(row, d, half, split_row),
-        5 => resplit_d::<T, TO_SPLIT, 5>(row, d, half, split_row),
-        _ => resplit_d::<T, TO_SPLIT, 0>(row, d, half, split_row),
+        1 => resplit_d::<T, TO_SPLIT, 1>(row, d, m, part, split_row),
+        2 => resplit_d::<T, TO_SPLIT, 2>(row, d, m, part, split_row),
+        5 => resplit_d::<T, TO_SPLIT, 5>(row, d, m, part, split_row),
+        _ => resplit_d::<T, TO_SPLIT, 0>(row, d, m, part, split_row),
     }
 }
 
 /// [`resplit`] with `d = D` (or the run-time `d` when `D = 0`).
 #[inline(always)]
-fn resplit_d<T: Copy, const TO_SPLIT: bool, const D: usize>(row: &mut [T], d: usize, half: usize, sr: &mut [T]) {
+fn resplit_d<T: Copy, const TO_SPLIT: bool, const D: usize>(
+    row: &mut [T],
+    d: usize,
+    m: usize,
+    part: usize,
+    sr: &mut [T],
+) {
     let d = if D == 0 { d } else { D };
-    let full = row.len() / (2 * d);
-    let (first, second) = sr.split_at_mut(half);
-    let runs = row.chunks_exact_mut(2 * d).zip(first.chunks_exact_mut(d)).zip(second.chunks_exact_mut(d));
-    for ((r, a), b) in runs {
-        let (r0, r1) = r.split_at_mut(d);
-        if TO_SPLIT {
-            a.copy_from_slice(r0);
-            b.copy_from_slice(r1);
-        } else {
-            r0.copy_from_slice(a);
-            r1.copy_from_slice(b);
+    let full = row.len() / (m * d);
+    for (k, r) in row.chunks_exact_mut(m * d).enumerate() {
+        for (s, r) in r.chunks_exact_mut(d).enumerate() {
+            let at = &mut sr[s * part + k * d..][..d];
+            if TO_SPLIT {
+                at.copy_from_slice(r);
+            } else {
+                r.copy_from_slice(at);
+            }
         }
     }
-    for p in 2 * d * full..row.len() {
+    for p in m * d * full..row.len() {
         if TO_SPLIT {
-            sr[split(p, d, half)] = row[p];
+            sr[split(p, d, m, part)] = row[p];
         } else {
-            row[p] = sr[split(p, d, half)];
+            row[p] = sr[split(p, d, m, part)];
         }
     }
 }
 
 impl Axis {
-    fn new(out_len: usize, d: usize) -> Self {
-        let runs = out_len.div_ceil(2 * d);
-        Axis { d, tiles: runs * d, half: (runs + 1) * d }
+    fn new(out_len: usize, d: usize, m: usize) -> Self {
+        let runs = out_len.div_ceil(m * d);
+        Axis { d, m, tiles: runs * d, part: (runs + 1) * d }
     }
 
-    /// Offset of patch element `i` of tile `t` on the split padded input axis.
-    fn patch(&self, t: usize, i: usize) -> usize {
-        (i % 2) * self.half + (i / 2) * self.d + t
+    /// Offset of patch element `i` of tile `t` on the split padded input axis, for patches of
+    /// `N = m + 2` (a constant, so that the divisions below are shifts or multiplications).
+    #[inline(always)]
+    fn patch<const N: usize>(&self, t: usize, i: usize) -> usize {
+        let m = N - 2;
+        (i % m) * self.part + (i / m) * self.d + t
     }
 
     /// Offset of output element `a` of tile `t` on the split output axis.
@@ -292,9 +465,10 @@ impl Axis {
     }
 }
 
-/// The tiling of one convolution and its transformed weights `U` (`[16][Cout][Cin]`).
+/// The tiling of one convolution and its transformed weights `U` (`[n²][Cout][Cin]`).
 pub(super) struct Plan<T> {
     g: Geometry,
+    tile: WinogradTile,
     y: Axis,
     x: Axis,
     u: Vec<T>,
@@ -326,47 +500,60 @@ pub(super) struct Scratch<T> {
 }
 
 impl<T: Float> Plan<T> {
-    /// The plan for `g` (a 3×3 kernel) with weights `w: [Cout, Cin, 3, 3]`.
+    /// The plan for `g` (a 3×3 kernel) with weights `w: [Cout, Cin, 3, 3]`, tiled as `g.p.winograd`.
     pub(super) fn new(g: &Geometry, w: &Tensor<T>) -> Self {
+        match g.p.winograd {
+            WinogradTile::F2x2 => Self::new_with::<F2, 4>(g, w),
+            WinogradTile::F4x4 => Self::new_with::<F4, 6>(g, w),
+        }
+    }
+
+    fn new_with<S: Scheme<N>, const N: usize>(g: &Geometry, w: &Tensor<T>) -> Self {
         let d = g.p.dilation;
         let (cin, cout) = (g.cin, g.cout);
-        let (y, x) = (Axis::new(g.ho, d), Axis::new(g.wo, d));
-        let mut u = vec![T::ZERO; 16 * cout * cin];
-        transform::<G, T, false, _, _>(
+        let (y, x) = (Axis::new(g.ho, d, S::M), Axis::new(g.wo, d, S::M));
+        let mut u = vec![T::ZERO; N * N * cout * cin];
+        transform::<S::G, T, false, N, _, _>(
             w.data(),
             |k| offsets(|i, j| k * 9 + i * 3 + j),
             &mut u,
-            |k| offsets(|a, b| (a * 4 + b) * cout * cin + k),
+            |k| offsets(|a, b| (a * N + b) * cout * cin + k),
             cout * cin,
             1,
         );
-        let sources = |len: usize, half: usize, n: usize| -> Vec<(usize, usize)> {
+        let sources = |len: usize, part: usize, n: usize| -> Vec<(usize, usize)> {
             (0..len + 2 * g.p.pad)
-                .filter_map(|p| pad::source(p, g.p.pad, n, g.p.pad_mode).map(|s| (split(p, d, half), s)))
+                .filter_map(|p| pad::source(p, g.p.pad, n, g.p.pad_mode).map(|s| (split(p, d, S::M, part), s)))
                 .collect()
         };
         Plan {
             g: *g,
+            tile: g.p.winograd,
             y,
             x,
             u,
-            in_rows: sources(g.h, y.half, g.h),
+            in_rows: sources(g.h, y.part, g.h),
             edge_cols: (0..g.w + 2 * g.p.pad)
                 .filter(|p| !(g.p.pad..g.p.pad + g.w).contains(p))
                 .filter_map(|p| pad::source(p, g.p.pad, g.w, g.p.pad_mode).map(|s| (p, s)))
                 .collect(),
-            out_rows: (0..g.ho).map(|o| split(o, d, y.tiles)).collect(),
+            out_rows: (0..g.ho).map(|o| split(o, d, S::M, y.tiles)).collect(),
         }
+    }
+
+    /// Patch side n.
+    fn n(&self) -> usize {
+        self.y.m + 2
     }
 
     /// Split padded input plane sizes `(rows, columns)`.
     fn input_dims(&self) -> (usize, usize) {
-        (2 * self.y.half, 2 * self.x.half)
+        (self.y.m * self.y.part, self.x.m * self.x.part)
     }
 
     /// Split output plane sizes `(rows, columns)`.
     fn output_dims(&self) -> (usize, usize) {
-        (2 * self.y.tiles, 2 * self.x.tiles)
+        (self.y.m * self.y.tiles, self.x.m * self.x.tiles)
     }
 
     /// Tile rows per block.
@@ -376,13 +563,13 @@ impl<T: Float> Plan<T> {
 
     /// Fresh buffers for one worker.
     pub(super) fn scratch(&self) -> Scratch<T> {
-        let (g, nt) = (&self.g, self.block_rows() * self.x.tiles);
+        let (g, nt, nn) = (&self.g, self.block_rows() * self.x.tiles, self.n() * self.n());
         let ((ir, ic), (or, oc)) = (self.input_dims(), self.output_dims());
         Scratch {
             q: vec![T::ZERO; g.cin * ir * ic],
             o: vec![T::ZERO; g.cout * or * oc],
-            v: vec![T::ZERO; 16 * g.cin * nt],
-            m: vec![T::ZERO; 16 * g.cout * nt],
+            v: vec![T::ZERO; nn * g.cin * nt],
+            m: vec![T::ZERO; nn * g.cout * nt],
             du: Vec::new(),
             dq: Vec::new(),
             row: vec![T::ZERO; (g.w + 2 * g.p.pad).max(g.wo)],
@@ -402,7 +589,8 @@ impl<T: Float> Plan<T> {
                 let row = &src[sy * g.w..(sy + 1) * g.w];
                 padded[pad..pad + g.w].copy_from_slice(row);
                 self.edge_cols.iter().for_each(|&(p, sx)| padded[p] = row[sx]);
-                resplit::<T, true>(padded, self.x.d, self.x.half, &mut q[(ci * rows + ry) * cols..][..cols]);
+                let dst = &mut q[(ci * rows + ry) * cols..][..cols];
+                resplit::<T, true>(padded, self.x.d, self.x.m, self.x.part, dst);
             }
         }
     }
@@ -417,7 +605,8 @@ impl<T: Float> Plan<T> {
         for ci in 0..g.cin {
             let plane = &mut dx[ci * g.h * g.w..(ci + 1) * g.h * g.w];
             for &(ry, sy) in &self.in_rows {
-                resplit::<T, false>(padded, self.x.d, self.x.half, &mut dq[(ci * rows + ry) * cols..][..cols]);
+                let src = &mut dq[(ci * rows + ry) * cols..][..cols];
+                resplit::<T, false>(padded, self.x.d, self.x.m, self.x.part, src);
                 let row = &mut plane[sy * g.w..(sy + 1) * g.w];
                 left.iter().for_each(|&(p, sx)| row[sx] += padded[p]);
                 super::conv::add(row, &padded[pad..pad + g.w]);
@@ -427,33 +616,46 @@ impl<T: Float> Plan<T> {
     }
 
     /// Offsets of patch element `(i, j)` of tile `(r, 0)` in channel `c` of a split input.
-    fn patch_at(&self, c: usize, r: usize) -> [usize; 16] {
+    fn patch_at<const N: usize>(&self, c: usize, r: usize) -> [[usize; N]; N] {
         let (rows, cols) = self.input_dims();
-        offsets(|i, j| (c * rows + self.y.patch(r, i)) * cols + self.x.patch(0, j))
+        offsets(|i, j| (c * rows + self.y.patch::<N>(r, i)) * cols + self.x.patch::<N>(0, j))
     }
 
     /// Offsets of output element `(a, b)` of tile `(r, 0)` in channel `c` of a split output.
-    fn out_at(&self, c: usize, r: usize) -> [usize; 16] {
+    fn out_at<const N: usize>(&self, c: usize, r: usize) -> [[usize; N]; N] {
         let (rows, cols) = self.output_dims();
         offsets(|a, b| (c * rows + self.y.out(r, a)) * cols + self.x.out(0, b))
     }
 
     /// Offsets of entry `ξ = (a, b)` of tile `(r, 0)` in channel `c` of a block of `nt` tiles
-    /// laid out `[16][channels][nt]`.
-    fn block_at(&self, channels: usize, c: usize, r: usize, nt: usize) -> [usize; 16] {
-        offsets(|a, b| ((a * 4 + b) * channels + c) * nt + r * self.x.tiles)
+    /// laid out `[n²][channels][nt]`.
+    fn block_at<const N: usize>(&self, channels: usize, c: usize, r: usize, nt: usize) -> [[usize; N]; N] {
+        offsets(|a, b| ((a * N + b) * channels + c) * nt + r * self.x.tiles)
     }
 
-    /// `V = Bᵀ X B` for tile rows `r0 .. r0 + nr` into `v` (`[16][Cin][nr · tiles_x]`).
-    fn transform_input(&self, q: &[T], r0: usize, nr: usize, v: &mut [T]) {
+    /// `V = Bᵀ X B` for tile rows `r0 .. r0 + nr` into `v` (`[n²][Cin][nr · tiles_x]`).
+    fn transform_input<S: Scheme<N>, const N: usize>(&self, q: &[T], r0: usize, nr: usize, v: &mut [T]) {
         let (cin, nt) = (self.g.cin, nr * self.x.tiles);
         let xoff = |k: usize| self.patch_at(k / nr, r0 + k % nr);
         let ooff = |k: usize| self.block_at(cin, k / nr, k % nr, nt);
-        transform::<Bt, T, false, _, _>(q, xoff, v, ooff, cin * nr, self.x.tiles);
+        transform::<S::Bt, T, false, N, _, _>(q, xoff, v, ooff, cin * nr, self.x.tiles);
     }
 
     /// One sample's forward pass: `y = act(conv(x) + b)`.
     pub(super) fn forward(&self, s: &mut Scratch<T>, xs: &[T], bias: Option<&Tensor<T>>, y: &mut [T]) {
+        match self.tile {
+            WinogradTile::F2x2 => self.forward_with::<F2, 4>(s, xs, bias, y),
+            WinogradTile::F4x4 => self.forward_with::<F4, 6>(s, xs, bias, y),
+        }
+    }
+
+    fn forward_with<S: Scheme<N>, const N: usize>(
+        &self,
+        s: &mut Scratch<T>,
+        xs: &[T],
+        bias: Option<&Tensor<T>>,
+        y: &mut [T],
+    ) {
         let g = &self.g;
         let (cin, cout, tx, ty) = (g.cin, g.cout, self.x.tiles, self.y.tiles);
         self.split_input(xs, &mut s.q, &mut s.row);
@@ -461,21 +663,22 @@ impl<T: Float> Plan<T> {
         for r0 in (0..ty).step_by(rows) {
             let nr = rows.min(ty - r0);
             let nt = nr * tx;
-            self.transform_input(&s.q, r0, nr, &mut s.v);
-            for xi in 0..16 {
+            self.transform_input::<S, N>(&s.q, r0, nr, &mut s.v);
+            for xi in 0..N * N {
                 let mx = &mut s.m[xi * cout * nt..][..cout * nt];
                 gemm(mx, &self.u[xi * cout * cin..], Trans::No, &s.v[xi * cin * nt..], Trans::No, cout, cin, nt, false);
             }
             let xoff = |k: usize| self.block_at(cout, k / nr, k % nr, nt);
             let ooff = |k: usize| self.out_at(k / nr, r0 + k % nr);
-            transform::<At, T, false, _, _>(&s.m, xoff, &mut s.o, ooff, cout * nr, tx);
+            transform::<S::At, T, false, N, _, _>(&s.m, xoff, &mut s.o, ooff, cout * nr, tx);
         }
         let (orows, ocols) = self.output_dims();
         for co in 0..cout {
             let bias = bias.map_or(T::ZERO, |b| b.data()[co]);
             for (oy, &ry) in self.out_rows.iter().enumerate() {
                 let dst = &mut y[(co * g.ho + oy) * g.wo..][..g.wo];
-                resplit::<T, false>(dst, self.x.d, self.x.tiles, &mut s.o[(co * orows + ry) * ocols..][..ocols]);
+                let src = &mut s.o[(co * orows + ry) * ocols..][..ocols];
+                resplit::<T, false>(dst, self.x.d, self.x.m, self.x.tiles, src);
                 super::conv::epilogue(dst, bias, g.p.relu);
             }
         }
@@ -495,6 +698,24 @@ impl<T: Float> Plan<T> {
         dxs: Option<&mut [T]>,
         need_dw: bool,
     ) {
+        match self.tile {
+            WinogradTile::F2x2 => self.backward_with::<F2, 4>(s, xs, ys, gs, dws, dbs, dxs, need_dw),
+            WinogradTile::F4x4 => self.backward_with::<F4, 6>(s, xs, ys, gs, dws, dbs, dxs, need_dw),
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn backward_with<S: Scheme<N>, const N: usize>(
+        &self,
+        s: &mut Scratch<T>,
+        xs: &[T],
+        ys: &[T],
+        gs: &[T],
+        dws: &mut [T],
+        dbs: &mut [T],
+        dxs: Option<&mut [T]>,
+        need_dw: bool,
+    ) {
         let g = &self.g;
         let (cin, cout, tx, ty) = (g.cin, g.cout, self.x.tiles, self.y.tiles);
         // The masked output gradient, split, in `o`.
@@ -504,14 +725,15 @@ impl<T: Float> Plan<T> {
             for (oy, &ry) in self.out_rows.iter().enumerate() {
                 let at = (co * g.ho + oy) * g.wo;
                 super::conv::mask(row, &gs[at..][..g.wo], &ys[at..][..g.wo], g.p.relu);
-                resplit::<T, true>(row, self.x.d, self.x.tiles, &mut s.o[(co * orows + ry) * ocols..][..ocols]);
+                let dst = &mut s.o[(co * orows + ry) * ocols..][..ocols];
+                resplit::<T, true>(row, self.x.d, self.x.m, self.x.tiles, dst);
             }
             *db += super::conv::lane_sum(&s.o[co * orows * ocols..][..orows * ocols]);
         }
         if need_dw {
             self.split_input(xs, &mut s.q, &mut s.row);
             s.du.clear();
-            s.du.resize(16 * cout * cin, T::ZERO);
+            s.du.resize(N * N * cout * cin, T::ZERO);
         }
         if dxs.is_some() {
             let (ir, ic) = self.input_dims();
@@ -524,10 +746,10 @@ impl<T: Float> Plan<T> {
             let nt = nr * tx;
             let xoff = |k: usize| self.out_at(k / nr, r0 + k % nr);
             let ooff = |k: usize| self.block_at(cout, k / nr, k % nr, nt);
-            transform::<A, T, false, _, _>(&s.o, xoff, &mut s.m, ooff, cout * nr, tx);
+            transform::<S::A, T, false, N, _, _>(&s.o, xoff, &mut s.m, ooff, cout * nr, tx);
             if need_dw {
-                self.transform_input(&s.q, r0, nr, &mut s.v);
-                for xi in 0..16 {
+                self.transform_input::<S, N>(&s.q, r0, nr, &mut s.v);
+                for xi in 0..N * N {
                     let dux = &mut s.du[xi * cout * cin..][..cout * cin];
                     gemm(
                         dux,
@@ -543,7 +765,7 @@ impl<T: Float> Plan<T> {
                 }
             }
             if dxs.is_some() {
-                for xi in 0..16 {
+                for xi in 0..N * N {
                     let dvx = &mut s.v[xi * cin * nt..][..cin * nt];
                     gemm(
                         dvx,
@@ -559,13 +781,13 @@ impl<T: Float> Plan<T> {
                 }
                 let xoff = |k: usize| self.block_at(cin, k / nr, k % nr, nt);
                 let ooff = |k: usize| self.patch_at(k / nr, r0 + k % nr);
-                transform::<B, T, true, _, _>(&s.v, xoff, &mut s.dq, ooff, cin * nr, tx);
+                transform::<S::B, T, true, N, _, _>(&s.v, xoff, &mut s.dq, ooff, cin * nr, tx);
             }
         }
         if need_dw {
-            transform::<Gt, T, false, _, _>(
+            transform::<S::Gt, T, false, N, _, _>(
                 &s.du,
-                |k| offsets(|a, b| (a * 4 + b) * cout * cin + k),
+                |k| offsets(|a, b| (a * N + b) * cout * cin + k),
                 dws,
                 |k| offsets(|i, j| k * 9 + i * 3 + j),
                 cout * cin,

@@ -14,7 +14,7 @@
 //! `regression_block.{0,2,4,6}` for stage two (conv, ReLU pairs).
 
 use super::init::{init_conv, InitScheme};
-use crate::autograd::{Conv2dParams, PadMode, Tape, Var};
+use crate::autograd::{Conv2dParams, PadMode, Tape, Var, WinogradTile};
 use crate::error::{Error, Result};
 use crate::tensor::{Float, Tensor};
 use serde::{Deserialize, Serialize};
@@ -52,6 +52,10 @@ pub struct NetworkConfig {
     pub hidden: usize,
     /// Number of H-wide stage-two layers (default 3).
     pub hidden_layers: usize,
+    /// The Winograd algorithm of the wide 3×3 stage-one layers (default `f2x2`; `f4x4` does
+    /// 44% fewer multiply-adds with a larger rounding error). Arithmetic, not architecture: it
+    /// changes the rounding, not the model.
+    pub winograd: WinogradTile,
 }
 
 impl Default for NetworkConfig {
@@ -65,6 +69,7 @@ impl Default for NetworkConfig {
             features: 25,
             hidden: 64,
             hidden_layers: 3,
+            winograd: WinogradTile::F2x2,
         }
     }
 }
@@ -125,7 +130,14 @@ impl NetworkConfig {
                 name: format!("feat_block.{}", 3 * i + 1),
                 cin: chans[i],
                 cout: chans[i + 1],
-                params: Conv2dParams { kernel: 3, dilation: d, pad: d, pad_mode: PadMode::Reflect, relu: true },
+                params: Conv2dParams {
+                    kernel: 3,
+                    dilation: d,
+                    pad: d,
+                    pad_mode: PadMode::Reflect,
+                    relu: true,
+                    winograd: self.winograd,
+                },
             })
             .collect();
         let one_by_one = |name: String, cin, cout, relu| ConvLayer {
