@@ -542,8 +542,7 @@ mod tests {
                         for (pad, pad_mode, relu) in
                             [(0, PadMode::Zero, false), (dilation, PadMode::Reflect, true), (1, PadMode::Zero, true)]
                         {
-                            let p =
-                                Conv2dParams { kernel, dilation, pad, pad_mode, relu, winograd: WinogradTile::F2x2 };
+                            let p = Conv2dParams { pad, pad_mode, relu, ..Conv2dParams::plain(kernel, dilation) };
                             if p.out_len(h).is_none() || p.out_len(w).is_none() {
                                 continue;
                             }
@@ -590,14 +589,7 @@ mod tests {
             }
         }
         assert!(tested >= 30, "only {tested} configurations");
-        let p = Conv2dParams {
-            kernel: 5,
-            dilation: 2,
-            pad: 4,
-            pad_mode: PadMode::Reflect,
-            relu: true,
-            winograd: WinogradTile::F2x2,
-        };
+        let p = Conv2dParams { pad: 4, pad_mode: PadMode::Reflect, relu: true, ..Conv2dParams::plain(5, 2) };
         let (x, wt, b) = (random(&[2, 17, 12, 9], 1), random(&[3, 17, 5, 5], 2), random(&[3], 3));
         assert!(!p.check(&x, &wt, Some(&b)).unwrap().winograd());
         assert_matches_oracle(&x, &wt, &b, p, 4, 1e-11);
@@ -605,14 +597,7 @@ mod tests {
 
     #[test]
     fn the_paper_layers_take_the_intended_paths() {
-        let p = |d: usize| Conv2dParams {
-            kernel: 3,
-            dilation: d,
-            pad: d,
-            pad_mode: PadMode::Reflect,
-            relu: true,
-            winograd: WinogradTile::F2x2,
-        };
+        let p = |d: usize| Conv2dParams { pad: d, pad_mode: PadMode::Reflect, relu: true, ..Conv2dParams::plain(3, d) };
         // The 5-channel first layer: im2col, over several row tiles of an 80 × 80 sample.
         let (x, w) = (Tensor::<f32>::zeros(&[1, 5, 80, 80]), Tensor::<f32>::zeros(&[64, 5, 3, 3]));
         let g = p(1).check(&x, &w, None).unwrap();
@@ -627,14 +612,7 @@ mod tests {
 
     #[test]
     fn single_precision_matches_double() {
-        let p = Conv2dParams {
-            kernel: 3,
-            dilation: 2,
-            pad: 2,
-            pad_mode: PadMode::Reflect,
-            relu: true,
-            winograd: WinogradTile::F2x2,
-        };
+        let p = Conv2dParams { pad: 2, pad_mode: PadMode::Reflect, relu: true, ..Conv2dParams::plain(3, 2) };
         let x = random(&[2, 3, 9, 10], 5);
         let w = random(&[4, 3, 3, 3], 6);
         let y64 = forward(&x, &w, None, p).unwrap();

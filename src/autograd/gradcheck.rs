@@ -152,7 +152,7 @@ fn scalar_of((tape, _, out): &(Tape<f64>, Vec<Var>, Var)) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use super::super::{Conv2dParams, PadMode, WinogradTile};
+    use super::super::{Conv2dParams, PadMode};
     use super::*;
     use rand::RngExt;
 
@@ -233,14 +233,7 @@ mod tests {
             contract(t, o, 9)
         });
         for (k, d, pad, relu) in [(1, 1, 0, false), (3, 1, 0, false), (3, 2, 2, true), (3, 1, 1, true)] {
-            let p = Conv2dParams {
-                kernel: k,
-                dilation: d,
-                pad,
-                pad_mode: PadMode::Reflect,
-                relu,
-                winograd: WinogradTile::F2x2,
-            };
+            let p = Conv2dParams { pad, pad_mode: PadMode::Reflect, relu, ..Conv2dParams::plain(k, d) };
             assert_passes("conv2d", vec![x.clone(), random(&[4, 3, k, k], 5), random(&[4], 6)], |t, v| {
                 let o = t.conv2d(v[0], v[1], Some(v[2]), p)?;
                 contract(t, o, 9)

@@ -610,14 +610,7 @@ mod tests {
             let mut t = Tape::<f64>::new();
             let (x, w, b) = (t.param(x0.clone(), "x"), t.param(w0.clone(), "w"), t.param(b0.clone(), "b"));
             let y = if fused {
-                let p = Conv2dParams {
-                    kernel: 3,
-                    dilation: 2,
-                    pad: 2,
-                    pad_mode: PadMode::Reflect,
-                    relu: true,
-                    winograd: WinogradTile::F2x2,
-                };
+                let p = Conv2dParams { pad: 2, pad_mode: PadMode::Reflect, relu: true, ..Conv2dParams::plain(3, 2) };
                 t.conv2d(x, w, Some(b), p).unwrap()
             } else {
                 let xp = t.pad(x, 2, PadMode::Reflect).unwrap();

@@ -468,7 +468,6 @@ impl Axis {
 /// The tiling of one convolution and its transformed weights `U` (`[n²][Cout][Cin]`).
 pub(super) struct Plan<T> {
     g: Geometry,
-    tile: WinogradTile,
     y: Axis,
     x: Axis,
     u: Vec<T>,
@@ -528,7 +527,6 @@ impl<T: Float> Plan<T> {
         };
         Plan {
             g: *g,
-            tile: g.p.winograd,
             y,
             x,
             u,
@@ -643,7 +641,7 @@ impl<T: Float> Plan<T> {
 
     /// One sample's forward pass: `y = act(conv(x) + b)`.
     pub(super) fn forward(&self, s: &mut Scratch<T>, xs: &[T], bias: Option<&Tensor<T>>, y: &mut [T]) {
-        match self.tile {
+        match self.g.p.winograd {
             WinogradTile::F2x2 => self.forward_with::<F2, 4>(s, xs, bias, y),
             WinogradTile::F4x4 => self.forward_with::<F4, 6>(s, xs, bias, y),
         }
@@ -698,7 +696,7 @@ impl<T: Float> Plan<T> {
         dxs: Option<&mut [T]>,
         need_dw: bool,
     ) {
-        match self.tile {
+        match self.g.p.winograd {
             WinogradTile::F2x2 => self.backward_with::<F2, 4>(s, xs, ys, gs, dws, dbs, dxs, need_dw),
             WinogradTile::F4x4 => self.backward_with::<F4, 6>(s, xs, ys, gs, dws, dbs, dxs, need_dw),
         }
