@@ -5,8 +5,8 @@
 //! fraction of a large GEMM through the same `gemm` timed in the same run — so that profiles
 //! taken on different CPUs can be compared.
 //!
-//! Run: `cargo bench --bench layers` (about a minute; `-- f4x4` for Winograd F(4×4, 3×3) in the
-//! wide layers). The first layer's dX is not needed in
+//! Run: `cargo bench --bench layers` (about a minute; `-- f2x2` for Winograd F(2×2, 3×3), the
+//! default until issue 13, in the wide layers). The first layer's dX is not needed in
 //! training (its input is data) and is shown for completeness only.
 
 use kinirl::autograd::{conv, WinogradTile};
@@ -56,7 +56,7 @@ fn main() {
         let peak = 2.0 * (n * n * n) as f64 / t / 1e9;
         println!("reference: gemm {n}³ f32, one thread: {peak:.1} GFLOP/s");
 
-        let winograd = if std::env::args().any(|a| a == "f4x4") { WinogradTile::F4x4 } else { WinogradTile::F2x2 };
+        let winograd = if std::env::args().any(|a| a == "f2x2") { WinogradTile::F2x2 } else { WinogradTile::default() };
         println!("Winograd {winograd:?} in the wide 3×3 layers");
         let config = NetworkConfig { winograd, ..NetworkConfig::default() };
         let net = Network::new(config, InitScheme::Authors, 0).expect("network");

@@ -5,8 +5,8 @@
 //!
 //! The data is a small synthetic set generated into a temporary directory first.
 //!
-//! Run: `cargo bench --bench train_step` (`-- ours` for ours alone, `ours_f4x4` for ours with
-//! Winograd F(4×4, 3×3) in the wide layers).
+//! Run: `cargo bench --bench train_step` (`-- ours/` for ours alone, `ours_f2x2` for ours with
+//! Winograd F(2×2, 3×3), the default until issue 13, in the wide layers).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use kinirl::autograd::WinogradTile;
@@ -29,11 +29,11 @@ fn bench(c: &mut Criterion) {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("thread pool");
     let mut group = c.benchmark_group("train_step");
     group.sample_size(10);
-    // `ours_f4x4`: ours with Winograd F(4×4, 3×3) in the wide layers (`network.winograd`).
+    // `ours_f2x2`: ours with Winograd F(2×2, 3×3) in the wide layers (`network.winograd`).
     for (method, winograd, label) in [
-        (MethodKind::Ours, WinogradTile::F2x2, MethodKind::Ours.name().to_string()),
-        (MethodKind::Ours, WinogradTile::F4x4, format!("{}_f4x4", MethodKind::Ours.name())),
-        (MethodKind::Bc, WinogradTile::F2x2, MethodKind::Bc.name().to_string()),
+        (MethodKind::Ours, WinogradTile::default(), MethodKind::Ours.name().to_string()),
+        (MethodKind::Ours, WinogradTile::F2x2, format!("{}_f2x2", MethodKind::Ours.name())),
+        (MethodKind::Bc, WinogradTile::default(), MethodKind::Bc.name().to_string()),
     ] {
         let out = dir.join(format!("run-{label}"));
         let mut config = RunConfig::default();

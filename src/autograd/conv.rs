@@ -57,7 +57,14 @@ pub struct Conv2dParams {
 impl Conv2dParams {
     /// A plain convolution: no padding, no activation.
     pub fn plain(kernel: usize, dilation: usize) -> Self {
-        Conv2dParams { kernel, dilation, pad: 0, pad_mode: PadMode::Zero, relu: false, winograd: WinogradTile::F2x2 }
+        Conv2dParams {
+            kernel,
+            dilation,
+            pad: 0,
+            pad_mode: PadMode::Zero,
+            relu: false,
+            winograd: WinogradTile::default(),
+        }
     }
 
     /// Extent of the kernel's footprint: `d·(k − 1) + 1`.

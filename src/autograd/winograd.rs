@@ -1,6 +1,6 @@
 //! Winograd's minimal filtering F(m×m, 3×3) for the wide dilated 3×3 convolutions of stage one
 //! (Lavin & Gray, "Fast algorithms for convolutional neural networks", CVPR 2016), with tiles of
-//! m = 2 (the default, [`WinogradTile::F2x2`]) or m = 4 ([`WinogradTile::F4x4`]) outputs a side.
+//! m = 2 ([`WinogradTile::F2x2`]) or m = 4 (the default, [`WinogradTile::F4x4`]) outputs a side.
 //!
 //! An m×m block of outputs `y[oy + d·a, ox + d·b]` (a, b < m) of a 3×3 convolution with
 //! dilation `d` reads the n×n input patch `X[i][j] = pad(x)[oy + d·i, ox + d·j]` (n = m + 2) and
@@ -37,10 +37,12 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum WinogradTile {
-    /// F(2×2, 3×3): 16 GEMMs, 2.25× fewer multiply-adds than the direct sum (the default).
-    #[default]
+    /// F(2×2, 3×3): 16 GEMMs, 2.25× fewer multiply-adds than the direct sum (the default
+    /// until issue 13).
     F2x2,
-    /// F(4×4, 3×3): 36 GEMMs, 4× fewer multiply-adds, a larger rounding error.
+    /// F(4×4, 3×3): 36 GEMMs, 4× fewer multiply-adds, a larger rounding error (the default:
+    /// the shorter training step on both CPU models measured, issue 13).
+    #[default]
     F4x4,
 }
 

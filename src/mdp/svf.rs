@@ -9,13 +9,16 @@
 //!
 //! The propagation runs in single precision (as the policy's probabilities are stored), and
 //! masses below [`FLUSH`] are set to zero after each step: far from the likely paths the mass
-//! decays exponentially, and once subnormal it would make the kernel many times slower. The
-//! mass so dropped is below `FLUSH · cells · horizon` (about 1e-24 on the paper's grid).
+//! decays exponentially, and every cell it still reaches widens the rows' spans that the next
+//! step visits (and, once subnormal, would make the kernel many times slower). The mass so
+//! dropped is below `FLUSH · cells · horizon` (3.6e-7 on the paper's grid and horizon 56, out
+//! of a total of 56: below single precision's rounding of that total, 56 · 2⁻²⁴ ≈ 3.3e-6).
+//! (1e-30 until issue 13: 1e-12 halves the propagation's time on the MDP bench.)
 //!
 //! Demonstrated SVF: one count per point of the path.
 
 /// Visitation mass below which a cell's mass is dropped.
-pub const FLUSH: f32 = 1e-30;
+pub const FLUSH: f32 = 1e-12;
 
 use super::grid::{Cell, Grid};
 use super::policy::Policy;

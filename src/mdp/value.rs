@@ -351,7 +351,12 @@ mod tests {
     /// values, sweep count and residual, on grids with and without padding columns.
     #[test]
     fn synchronous_iteration_equals_the_definition_bit_for_bit() {
-        for g in [Grid { rows: 9, cols: 13 }, Grid { rows: 1, cols: 5 }, Grid { rows: 16, cols: 8 }] {
+        for g in [
+            Grid { rows: 9, cols: 13 },
+            Grid { rows: 1, cols: 5 },
+            Grid { rows: 16, cols: 8 },
+            Grid { rows: 23, cols: 37 },
+        ] {
             let r = reward(g);
             for backup in [Backup::Authors, Backup::Soft] {
                 for (tolerance, max_iterations) in [(0.1, 1000), (0.01, 1000), (1e-9, 1), (1e-9, 4)] {

@@ -52,9 +52,9 @@ pub struct NetworkConfig {
     pub hidden: usize,
     /// Number of H-wide stage-two layers (default 3).
     pub hidden_layers: usize,
-    /// The Winograd algorithm of the wide 3×3 stage-one layers (default `f2x2`; `f4x4` does
-    /// 44% fewer multiply-adds with a larger rounding error). Arithmetic, not architecture: it
-    /// changes the rounding, not the model.
+    /// The Winograd algorithm of the wide 3×3 stage-one layers (default `f4x4`, 44% fewer
+    /// multiply-adds than `f2x2` with a larger rounding error). Arithmetic, not architecture:
+    /// it changes the rounding, not the model.
     pub winograd: WinogradTile,
 }
 
@@ -69,7 +69,7 @@ impl Default for NetworkConfig {
             features: 25,
             hidden: 64,
             hidden_layers: 3,
-            winograd: WinogradTile::F2x2,
+            winograd: WinogradTile::default(),
         }
     }
 }
