@@ -198,12 +198,13 @@ impl MeanCi {
         }
     }
 
-    /// As [`MeanCi::display`], followed by `(count what)` when `count` values were left out.
+    /// As [`MeanCi::display_or_na`], followed by `(count what)` when `count` values were left
+    /// out.
     pub fn display_left_out(&self, digits: usize, count: usize, what: &str) -> String {
         if count > 0 {
-            format!("{} ({count} {what})", self.display(digits))
+            format!("{} ({count} {what})", self.display_or_na(digits))
         } else {
-            self.display(digits)
+            self.display_or_na(digits)
         }
     }
 }

@@ -102,6 +102,22 @@ fn run_resume_and_shards_give_one_table() {
         let cells: Vec<&str> = r.split(" | ").collect();
         assert_eq!(cells[1] == "N.A.", !r.starts_with("| Ours"), "{r}");
         assert_eq!(cells[3].split(" / ").count(), 4, "{r}");
+        // The final-cell log-likelihood: `mean ± ci`, with the samples left out for want of
+        // mass at their final cell counted after it when there are any.
+        let ll = cells[6].trim_end_matches(" |");
+        let (value, left_out) = match ll.strip_suffix(" without mass)").and_then(|l| l.rsplit_once(" (")) {
+            Some((value, count)) => (value, count.parse::<usize>().map_err(|e| format!("{e}: {r}")).unwrap()),
+            None => (ll, 0),
+        };
+        // At most every test sample (20) of each of a row's seeds (at most 2) is left out,
+        // and only then is there no mean.
+        assert!(left_out <= 40, "{r}");
+        if value == "N.A." {
+            assert!(left_out > 0, "{r}");
+        } else {
+            let (mean, ci) = value.split_once(" ± ").unwrap_or_else(|| panic!("{r}"));
+            assert!(mean.parse::<f64>().unwrap() <= 0.0 && ci.parse::<f64>().is_ok(), "{r}");
+        }
     }
     for f in ["table.md", "table.csv", "table.json", "plan.json"] {
         assert!(a.join("runs/tiny").join(f).is_file(), "{f}");

@@ -290,7 +290,9 @@ pub fn scores_markdown(rows: &[Row], results: &BTreeMap<String, RunResult>) -> S
         "\n## Reward recovery and calibration\n\nρ: Spearman correlation of the learned reward with −cost over \
          traversable cells; AUC: the reward separating traversable cells from obstacles (N.A. without a reward map). \
          Coverage: the share of the future's points inside the smallest highest-density region holding p of the \
-         forecast's expected visitation (p = {}); calibrated means coverage ≈ p.\n\n\
+         forecast's expected visitation (p = {}); calibrated means coverage ≈ p. The final-cell log-likelihood \
+         leaves out the samples whose final cell the visitation gives no mass (below its flush threshold, \
+         `mdp::svf::FLUSH`), counted over the row's seeds as \"without mass\".\n\n\
          | Method | ρ(reward, −cost) | AUC obstacles | coverage at p | final cell inside at 80% | area at 80%, m² | \
          final-cell log-likelihood |\n|---|---|---|---|---|---|---|\n",
         LEVELS.map(|p| format!("{p}")).join(" / ")
@@ -310,7 +312,11 @@ pub fn scores_markdown(rows: &[Row], results: &BTreeMap<String, RunResult>) -> S
             coverage.join(" / "),
             over(&|x| x.final_coverage.get(AT_80).copied()).display_or_na(2),
             over(&|x| x.area_m2.get(AT_80).copied()).display_or_na(0),
-            over(&|x| Some(x.final_log_lik)).display_or_na(2),
+            over(&|x| Some(x.final_log_lik)).display_left_out(
+                2,
+                runs.iter().map(|x| x.final_zero_mass).sum(),
+                "without mass"
+            ),
         ));
     }
     s
