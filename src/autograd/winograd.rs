@@ -41,7 +41,7 @@ pub enum WinogradTile {
     /// until issue 13).
     F2x2,
     /// F(4×4, 3×3): 36 GEMMs, 4× fewer multiply-adds, a larger rounding error (the default:
-    /// the shorter training step on both CPU models measured, issue 13).
+    /// the shorter training step in the AMD EPYC's A/B runs, issue 13).
     #[default]
     F4x4,
 }

@@ -13,7 +13,9 @@
 //! step visits (and, once subnormal, would make the kernel many times slower). The mass so
 //! dropped is below `FLUSH · cells · horizon` (3.6e-7 on the paper's grid and horizon 56, out
 //! of a total of 56: below single precision's rounding of that total, 56 · 2⁻²⁴ ≈ 3.3e-6).
-//! (1e-30 until issue 13: 1e-12 halves the propagation's time on the MDP bench.)
+//! (1e-30 until issue 13: 1e-12 halves the propagation's time on the MDP bench. A final cell
+//! that holds less than that has no mass for the final-cell log-likelihood of
+//! [`crate::calibration`]; the evaluation leaves such samples out of its mean and counts them.)
 //!
 //! Demonstrated SVF: one count per point of the path.
 
