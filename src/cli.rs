@@ -178,8 +178,9 @@ pub enum Command {
         /// The dataset directory (its own `data_mean_std.mat` is used).
         #[arg(long)]
         data: PathBuf,
-        /// The authors' weights (default: `upstream-example/example_weights6.34.pth` of the
-        /// reference folder).
+        /// The weights (default: the authors', `upstream-example/example_weights6.34.pth` of the
+        /// reference folder); any checkpoint of the same network also works, e.g. to see which
+        /// channels a model trained here reads to its cost on a set of real samples.
         #[arg(long)]
         weights: Option<PathBuf>,
         /// Split to score.

@@ -23,12 +23,13 @@ pub enum Error {
         detail: String,
     },
     /// Reading or writing a file failed at the operating-system level.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {cause}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The underlying error.
-        source: std::io::Error,
+        /// The underlying error: part of the message, not a `source`, so that a printed chain
+        /// (`{:#}`) does not repeat it.
+        cause: std::io::Error,
     },
     /// A file exists but its contents are not what they should be.
     #[error("{}: {what}: {detail}", path.display())]
@@ -68,7 +69,7 @@ impl Error {
 
     /// Shorthand for [`Error::Io`].
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), source }
+        Error::Io { path: path.into(), cause: source }
     }
 
     /// Shorthand for [`Error::Format`].

@@ -193,7 +193,8 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Realism { data, weights, split } => {
             let r = kinirl::realism::realism_of_dataset(&data, weights.as_deref(), split)?;
-            outln!("The authors' model on {} {} samples of {}:\n{r}", r.samples, split.name(), data.display());
+            let model = weights.map_or("The authors' model".to_string(), |w| format!("The model {}", w.display()));
+            outln!("{model} on {} {} samples of {}:\n{r}", r.samples, split.name(), data.display());
         }
         Command::Figures { experiment, reference, out } => {
             for line in kinirl::figures::write_figures(experiment.as_deref(), reference.as_deref(), &out)? {

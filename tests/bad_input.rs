@@ -74,4 +74,13 @@ fn the_cli_reports_errors_without_a_panic_trace() {
         assert!(err.contains(needle), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
     }
+    // A missing file is named once with the system's reason once (not repeated by the chain).
+    let missing = temp("missing.pth");
+    let _ = std::fs::remove_file(&missing);
+    let out =
+        Command::new(bin).args(["import-torch", missing.to_str().unwrap(), "/tmp/out.safetensors"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert_eq!(err.matches("missing.pth").count(), 1, "{err}");
+    assert_eq!(err.matches("os error").count(), 1, "{err}");
 }
