@@ -543,7 +543,7 @@ mod tests {
     fn fast_kernels_match_the_direct_loop_oracle() {
         let mut tested = 0;
         for &kernel in &[1usize, 3] {
-            for &dilation in &[1usize, 2, 5] {
+            for &dilation in &[1usize, 2, 3, 5] {
                 for &(h, w) in &[(11usize, 11usize), (13, 17), (12, 15)] {
                     for &(n, cin, cout) in &[(1usize, 1usize, 1usize), (3, 4, 5)] {
                         for (pad, pad_mode, relu) in
@@ -568,13 +568,14 @@ mod tests {
     }
 
     /// The Winograd path (3×3 on wide inputs) against the oracle: output sizes that are and
-    /// are not multiples of `m·d`, inputs spanning several blocks of tile rows, both algorithms; and a wide 5×5
-    /// kernel, which takes im2col.
+    /// are not multiples of `m·d`, inputs spanning several blocks of tile rows, both algorithms,
+    /// the network's dilations and one (3) whose layout copies take the general path; and a wide
+    /// 5×5 kernel, which takes im2col.
     #[test]
     fn winograd_path_matches_the_oracle() {
         let mut tested = 0;
         for (winograd, tol) in [(WinogradTile::F2x2, 1e-11), (WinogradTile::F4x4, 1e-10)] {
-            for &dilation in &[1usize, 2, 5] {
+            for &dilation in &[1usize, 2, 3, 5] {
                 for &(h, w, n) in &[(11usize, 13usize, 2usize), (37, 30, 1)] {
                     for (pad, pad_mode, relu) in
                         [(0, PadMode::Zero, false), (dilation, PadMode::Reflect, true), (1, PadMode::Zero, true)]

@@ -400,6 +400,7 @@ struct Axis {
 
 /// Position of `p = m·d·k + d·s + ρ` (ρ < d, s < m) on an axis split into `m` parts of length
 /// `part`.
+#[inline(always)]
 fn split(p: usize, d: usize, m: usize, part: usize) -> usize {
     let (k, r) = (p / (m * d), p % (m * d));
     (r / d) * part + k * d + r % d
@@ -407,42 +408,50 @@ fn split(p: usize, d: usize, m: usize, part: usize) -> usize {
 
 /// Copies a row between its natural order and its split order into `m` parts of length `part`
 /// (`split[split(p)] = row[p]` for every `p < row.len()` if `TO_SPLIT`, the reverse otherwise):
-/// whole runs of `d` at a time, with `d` a constant for the dilations the network uses.
+/// with `m` and `d` constants for the tiles and dilations the network uses, so that the copies
+/// vectorise and the positions need no division.
 fn resplit<T: Copy, const TO_SPLIT: bool>(row: &mut [T], d: usize, m: usize, part: usize, split_row: &mut [T]) {
-    match d {
-        1 => resplit_d::<T, TO_SPLIT, 1>(row, d, m, part, split_row),
-        2 => resplit_d::<T, TO_SPLIT, 2>(row, d, m, part, split_row),
-        5 => resplit_d::<T, TO_SPLIT, 5>(row, d, m, part, split_row),
-        _ => resplit_d::<T, TO_SPLIT, 0>(row, d, m, part, split_row),
+    match (m, d) {
+        (2, 1) => resplit_md::<T, TO_SPLIT, 2, 1>(row, part, split_row),
+        (2, 2) => resplit_md::<T, TO_SPLIT, 2, 2>(row, part, split_row),
+        (2, 5) => resplit_md::<T, TO_SPLIT, 2, 5>(row, part, split_row),
+        (4, 1) => resplit_md::<T, TO_SPLIT, 4, 1>(row, part, split_row),
+        (4, 2) => resplit_md::<T, TO_SPLIT, 4, 2>(row, part, split_row),
+        (4, 5) => resplit_md::<T, TO_SPLIT, 4, 5>(row, part, split_row),
+        _ => (0..row.len()).for_each(|p| resplit_one::<T, TO_SPLIT>(row, p, d, m, part, split_row)),
     }
 }
 
-/// [`resplit`] with `d = D` (or the run-time `d` when `D = 0`).
+/// [`resplit`] of the value at `p`.
 #[inline(always)]
-fn resplit_d<T: Copy, const TO_SPLIT: bool, const D: usize>(
-    row: &mut [T],
-    d: usize,
-    m: usize,
-    part: usize,
-    sr: &mut [T],
-) {
-    let d = if D == 0 { d } else { D };
-    let full = row.len() / (m * d);
-    for (k, r) in row.chunks_exact_mut(m * d).enumerate() {
-        for (s, r) in r.chunks_exact_mut(d).enumerate() {
-            let at = &mut sr[s * part + k * d..][..d];
-            if TO_SPLIT {
-                at.copy_from_slice(r);
-            } else {
-                r.copy_from_slice(at);
+fn resplit_one<T: Copy, const TO_SPLIT: bool>(row: &mut [T], p: usize, d: usize, m: usize, part: usize, sr: &mut [T]) {
+    if TO_SPLIT {
+        sr[split(p, d, m, part)] = row[p];
+    } else {
+        row[p] = sr[split(p, d, m, part)];
+    }
+}
+
+simd_dispatch! {
+    /// [`resplit`] with `m = M` and `d = D`: each part in turn, from every `M·D`-th run of `D`.
+    fn resplit_md[T: Copy, const TO_SPLIT: bool, const M: usize, const D: usize][T, TO_SPLIT, M, D](
+        row: &mut [T],
+        part: usize,
+        sr: &mut [T]
+    ) -> () {
+        let full = row.len() / (M * D);
+        for s in 0..M {
+            for (k, at) in sr[s * part..][..full * D].chunks_exact_mut(D).enumerate() {
+                let r = &mut row[k * M * D + s * D..][..D];
+                if TO_SPLIT {
+                    at.copy_from_slice(r);
+                } else {
+                    r.copy_from_slice(at);
+                }
             }
         }
-    }
-    for p in m * d * full..row.len() {
-        if TO_SPLIT {
-            sr[split(p, d, m, part)] = row[p];
-        } else {
-            row[p] = sr[split(p, d, m, part)];
+        for p in M * D * full..row.len() {
+            resplit_one::<T, TO_SPLIT>(row, p, D, M, part, sr);
         }
     }
 }
