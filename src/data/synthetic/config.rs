@@ -462,6 +462,13 @@ pub struct SensorConfig {
     /// check split (demo_input better on every seed, the narrow trail worse on two of
     /// three; README, Realism), so it is not the default.
     pub trail_brightness: Span,
+    /// Per-scene share of the dirt class's colour in the trail surface's (after
+    /// `trail_brightness`; and so in its verges' and the worn tracks'), drawn uniformly: 0 is
+    /// the trail class's pale sand, 1 the dirt class's darker, yellower dirt — the "pale sand
+    /// to dark dirt" range of issue 12, its ends taken from the class table, not from the real
+    /// samples. With a dirt-coloured trail a model has to find the trail by its shape, its
+    /// smoothness and its corridor rather than by one colour. Default [0, 0] (off).
+    pub trail_dirt: Span,
 }
 
 impl Default for SensorConfig {
@@ -483,6 +490,7 @@ impl Default for SensorConfig {
             variance_wavelength_m: 6.0,
             trail_roughness: [1.0, 1.0],
             trail_brightness: [1.0, 1.0],
+            trail_dirt: [0.0, 0.0],
         }
     }
 }
@@ -1008,11 +1016,12 @@ impl GeneratorConfig {
                 && (0.0..=1.0).contains(&e.variance_coherence)
                 && e.variance_wavelength_m > 0.0
                 && span_ok(e.trail_roughness, 1e-3, 1e3)
-                && span_ok(e.trail_brightness, 0.05, 4.0),
+                && span_ok(e.trail_brightness, 0.05, 4.0)
+                && span_ok(e.trail_dirt, 0.0, 1.0),
             "sensor",
             "noise levels ≥ 0, clip > 0, brightness and vegetation_brightness in [0, 4], \
              colour_blur_m and verge_m in [0, 10] m (verge > 0), variance_coherence in [0, 1], \
-             trail_roughness in [0.001, 1000], trail_brightness in [0.05, 4]",
+             trail_roughness in [0.001, 1000], trail_brightness in [0.05, 4], trail_dirt in [0, 1]",
         )?;
         check(
             e.verge_m[1] <= self.cover.shoulder_m + 1.0,

@@ -129,7 +129,8 @@ impl World {
         // The trail surface has its own stream, so that drawing it moved no other draw.
         let mut rng = stream(seed, "surface", s);
         let roughness = draw_log(&mut rng, config.sensor.trail_roughness);
-        let surface = TrailSurface { roughness, brightness: draw_log(&mut rng, config.sensor.trail_brightness) };
+        let brightness = draw_log(&mut rng, config.sensor.trail_brightness);
+        let surface = TrailSurface { roughness, brightness, dirt: draw(&mut rng, config.sensor.trail_dirt) };
         let features = FeatureMap::measure(
             &mut stream(seed, "sensor", s),
             &terrain,
@@ -301,6 +302,7 @@ pub fn run(config: &GeneratorConfig, seed: u64, scene: usize) -> Result<SceneRun
         colour_temperature: world.features.lighting.temperature,
         trail_roughness: world.features.surface.roughness,
         trail_brightness: world.features.surface.brightness,
+        trail_dirt: world.features.surface.dirt,
         routes: routes.len(),
         truncated_routes: truncated,
         samples: samples.len(),

@@ -16,7 +16,8 @@
 //!   footprint, under the scene's lighting:
 //!   `G_σ ∗ (rgb_c · vegetation · tint · luminance) · brightness · (1 ± temperature) + ε_rgb`,
 //!   clamped to 0–255. The surface colour is the class's (the trail's scaled by the scene's
-//!   [`SensorConfig::trail_brightness`]), scaled on vegetation classes by a
+//!   [`SensorConfig::trail_brightness`] and mixed with the dirt class's by its
+//!   [`SensorConfig::trail_dirt`]), scaled on vegetation classes by a
 //!   per-scene factor (season, vigour), by a spatially coherent `tint` (soil moisture) and by
 //!   a per-cell `luminance` texture; within [`SensorConfig::verge_m`] of a trail's edge it
 //!   fades from the trail's colour into the neighbouring class's (the worn verge), and on a
@@ -90,11 +91,14 @@ pub struct TrailSurface {
     pub roughness: f64,
     /// Factor on the colour ([`SensorConfig::trail_brightness`]).
     pub brightness: f64,
+    /// Share of the dirt class's colour in it ([`SensorConfig::trail_dirt`]).
+    pub dirt: f64,
 }
 
 impl FeatureMap {
     /// Simulates the sensor over a scene whose trail surface is `surface.roughness` times as
-    /// rough as the trail class's median and `surface.brightness` times its colour.
+    /// rough as the trail class's median and coloured `surface.brightness` times the trail
+    /// class's colour mixed with a share `surface.dirt` of the dirt class's.
     pub fn measure(
         rng: &mut ChaCha8Rng,
         terrain: &Terrain,
@@ -121,7 +125,10 @@ impl FeatureMap {
             lighting.brightness,
             lighting.brightness * (1.0 - lighting.temperature),
         ];
-        let trail_rgb = classes.trail.rgb.map(|v| v * surface.brightness);
+        let trail_rgb: [f64; 3] = std::array::from_fn(|c| {
+            let t = surface.dirt;
+            (1.0 - t) * classes.trail.rgb[c] * surface.brightness + t * classes.dirt.rgb[c]
+        });
         let trail_median = classes.trail.variance_median * surface.roughness;
         let mut channels: [Vec<f32>; CHANNELS] = std::array::from_fn(|_| Vec::with_capacity(n));
         let mut colours: [Vec<f64>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
@@ -247,7 +254,7 @@ mod tests {
             &cover,
             &c.classes,
             &c.sensor,
-            TrailSurface { roughness: 1.0, brightness: 1.0 },
+            TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 0.0 },
         );
         let mean = |ch: usize, pick: &dyn Fn(Cover) -> bool| {
             let v: Vec<f64> =
@@ -278,7 +285,7 @@ mod tests {
         let side = 120;
         let (c, terrain, cover) = scene(4, side, 0.4);
         let measure = |roughness| {
-            let surface = TrailSurface { roughness, brightness: 1.0 };
+            let surface = TrailSurface { roughness, brightness: 1.0, dirt: 0.0 };
             FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
         };
         let (smooth, rough) = (measure(0.5), measure(3.0));
@@ -302,19 +309,19 @@ mod tests {
         assert!(trail_cells > 200, "{trail_cells} trail cells");
     }
 
-    #[test]
-    fn trail_brightness_scales_the_trail_colour_alone() {
+    /// Measures one scene with the trail surface `surface` and with the plain trail class, checks
+    /// that only the colours near the trail differ, and returns the per-channel mean ratio
+    /// (`surface` / plain) over the trail's cells.
+    fn trail_colour_ratios(surface: TrailSurface) -> [f64; 3] {
         let side = 120;
         let (c, terrain, cover) = scene(4, side, 0.4);
-        let measure = |brightness| {
-            let surface = TrailSurface { roughness: 1.0, brightness };
+        let measure = |surface| {
             FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
         };
-        let (pale, dark) = (measure(1.0), measure(0.8));
-        assert_eq!(pale.channels[..2], dark.channels[..2], "height and variance do not depend on the colour");
+        let (plain, changed) = (measure(TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 0.0 }), measure(surface));
+        assert_eq!(plain.channels[..2], changed.channels[..2], "height and variance do not depend on the colour");
         // Beyond the widest verge and the blur's reach (10 cells from any trail cell) the
-        // colours are the same draws; on the trail they are darker by about the factor (less
-        // where the blur mixes in the verge).
+        // colours are the same draws.
         let mut near = vec![false; side * side];
         for k in (0..side * side).filter(|&k| cover.class[k] == Cover::Trail) {
             let (i, j) = (k / side, k % side);
@@ -322,21 +329,39 @@ mod tests {
                 near[a * side + j.saturating_sub(10)..a * side + (j + 11).min(side)].fill(true);
             }
         }
-        let (mut far, mut ratios) = (0, Vec::new());
+        let (mut far, mut ratios) = (0, [const { Vec::new() }; 3]);
         for (k, &near) in near.iter().enumerate() {
             for ch in 2..5 {
-                let (a, b) = (pale.channels[ch][k], dark.channels[ch][k]);
+                let (a, b) = (plain.channels[ch][k], changed.channels[ch][k]);
                 if !near {
                     assert_eq!(a, b, "cell {k}, channel {ch}");
                     far += 1;
                 } else if cover.class[k] == Cover::Trail {
                     assert!(b <= a, "cell {k}, channel {ch}: {b} > {a}");
-                    ratios.push(f64::from(b / a));
+                    ratios[ch - 2].push(f64::from(b / a));
                 }
             }
         }
-        let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
-        assert!(far > 3000 && ratios.len() > 600, "{far} far, {} trail", ratios.len());
-        assert!((0.8..0.9).contains(&mean), "mean dark / pale on the trail {mean}");
+        assert!(far > 3000 && ratios[0].len() > 200, "{far} far, {} trail", ratios[0].len());
+        ratios.map(|r| r.iter().sum::<f64>() / r.len() as f64)
+    }
+
+    #[test]
+    fn trail_brightness_scales_the_trail_colour_alone() {
+        // Darker by about the factor (less where the blur mixes in the verge), in every channel.
+        for (ch, mean) in
+            trail_colour_ratios(TrailSurface { roughness: 1.0, brightness: 0.8, dirt: 0.0 }).iter().enumerate()
+        {
+            assert!((0.8..0.9).contains(mean), "channel {ch}: mean dark / pale on the trail {mean}");
+        }
+    }
+
+    #[test]
+    fn trail_dirt_gives_the_trail_the_dirt_class_colour() {
+        // Dirt (160, 148, 124) against the trail's (222, 210, 200): darker, and bluer channels
+        // more so (0.72, 0.70, 0.62 at full share; less where the blur mixes in the verge).
+        let [r, g, b] = trail_colour_ratios(TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 1.0 });
+        assert!((0.7..0.85).contains(&r) && (0.68..0.85).contains(&g), "red {r}, green {g}");
+        assert!(b < g - 0.04 && b > 0.6, "blue {b} against green {g}");
     }
 }
