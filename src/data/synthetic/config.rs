@@ -467,7 +467,10 @@ pub struct SensorConfig {
     /// the trail class's pale sand, 1 the dirt class's darker, yellower dirt — the "pale sand
     /// to dark dirt" range of issue 12, its ends taken from the class table, not from the real
     /// samples. With a dirt-coloured trail a model has to find the trail by its shape, its
-    /// smoothness and its corridor rather than by one colour. Default [0, 0] (off).
+    /// smoothness and its corridor rather than by one colour. Default [0, 0] (off): with [0, 1]
+    /// the realism judge was unchanged and the authors' model read our blue channel as less
+    /// out of its distribution, but the transfer check improved on seed 0's benchmark only
+    /// (README, Realism).
     pub trail_dirt: Span,
 }
 
