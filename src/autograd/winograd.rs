@@ -408,8 +408,9 @@ fn split(p: usize, d: usize, m: usize, part: usize) -> usize {
 
 /// Copies a row between its natural order and its split order into `m` parts of length `part`
 /// (`split[split(p)] = row[p]` for every `p < row.len()` if `TO_SPLIT`, the reverse otherwise):
-/// with `m` and `d` constants for the tiles and dilations the network uses, so that the copies
-/// vectorise and the positions need no division.
+/// with `m` and `d` constants for the tiles and dilations the network uses, so that every part
+/// is filled from constant strides and no position needs a division (one value at a time,
+/// with divisions, otherwise).
 fn resplit<T: Copy, const TO_SPLIT: bool>(row: &mut [T], d: usize, m: usize, part: usize, split_row: &mut [T]) {
     match (m, d) {
         (2, 1) => resplit_md::<T, TO_SPLIT, 2, 1>(row, part, split_row),
