@@ -175,15 +175,25 @@ pub enum Command {
     /// Judge a dataset's realism with the authors' published model: its NLL on our samples with
     /// the environment channels, with kinematics alone, and with one channel at a time replaced.
     Realism {
-        /// The dataset directory (its own `data_mean_std.mat` is used).
+        /// The dataset directory (its own `data_mean_std.mat` is used); writes `realism.json`
+        /// into it.
+        #[arg(long, required_unless_present = "samples", conflicts_with = "samples")]
+        data: Option<PathBuf>,
+        /// Instead of a dataset, every sample of a directory in the authors' layout (e.g. their
+        /// real samples, `upstream-example` of the reference folder), normalised with
+        /// `--mean-std`.
+        #[arg(long, requires = "mean_std")]
+        samples: Option<PathBuf>,
+        /// The normalisation for `--samples`: for a model trained here, its benchmark's
+        /// `data_mean_std.mat`.
         #[arg(long)]
-        data: PathBuf,
+        mean_std: Option<PathBuf>,
         /// The weights (default: the authors', `upstream-example/example_weights6.34.pth` of the
         /// reference folder); any checkpoint of the same network also works, e.g. to see which
         /// channels a model trained here reads to its cost on a set of real samples.
         #[arg(long)]
         weights: Option<PathBuf>,
-        /// Split to score.
+        /// Split of `--data` to score.
         #[arg(long, default_value = "test")]
         split: Split,
     },

@@ -191,10 +191,29 @@ fn run(cli: Cli) -> Result<()> {
             let (failed, total) = (report.failed(), report.layers.len());
             anyhow::ensure!(report.passed(), "gradient check FAILED in {failed} of {total} parameter tensors");
         }
-        Command::Realism { data, weights, split } => {
-            let r = kinirl::realism::realism_of_dataset(&data, weights.as_deref(), split)?;
-            let model = weights.map_or("The authors' model".to_string(), |w| format!("The model {}", w.display()));
-            outln!("{model} on {} {} samples of {}:\n{r}", r.samples, split.name(), data.display());
+        Command::Realism { data, samples, mean_std, weights, split } => {
+            let model =
+                weights.as_ref().map_or("The authors' model".to_string(), |w| format!("The model {}", w.display()));
+            match (data, samples, mean_std) {
+                (Some(data), _, _) => {
+                    let r = kinirl::realism::realism_of_dataset(&data, weights.as_deref(), split)?;
+                    outln!("{model} on {} {} samples of {}:\n{r}", r.samples, split.name(), data.display());
+                }
+                (None, Some(dir), Some(mean_std)) => {
+                    let r = kinirl::realism::realism_of_samples(&dir, &mean_std, weights.as_deref())?;
+                    outln!(
+                        "{model} on the {} samples of {}, normalised with {}:\n{r}",
+                        r.samples,
+                        dir.display(),
+                        mean_std.display()
+                    );
+                    for (id, full, kin) in &r.per_sample {
+                        outln!("  {id}: NLL with every channel {full:.3}, kinematics alone {kin:.3}");
+                    }
+                }
+                // clap already requires `--data`, or `--samples` with `--mean-std`.
+                _ => return Err(kinirl::Error::invalid("realism", "give --data, or --samples with --mean-std").into()),
+            }
         }
         Command::Figures { experiment, reference, out } => {
             for line in kinirl::figures::write_figures(experiment.as_deref(), reference.as_deref(), &out)? {

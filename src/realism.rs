@@ -272,20 +272,39 @@ impl fmt::Display for Realism {
     }
 }
 
-/// `kinirl realism`: the authors' published model (`weights`, by default theirs in the
-/// reference folder, see [`crate::io::find_reference_dir`]) on one split of the dataset in `data`,
-/// with its own normalisation; writes `realism.json` into `data`.
-pub fn realism_of_dataset(data: &Path, weights: Option<&Path>, split: Split) -> Result<Realism> {
+/// The judging model: `weights`, or the authors' published one in the reference folder (see
+/// [`crate::io::find_reference_dir`]).
+fn judge(weights: Option<&Path>) -> Result<Method> {
     let weights = match weights {
         Some(w) => w.to_path_buf(),
         None => crate::io::find_reference_dir()
             .ok_or_else(|| Error::invalid("realism", "the authors' reference folder is not at hand: give --weights"))?
             .join("upstream-example/example_weights6.34.pth"),
     };
+    Ok(Method::trained(load_weights(&weights, &NetworkConfig::default())?))
+}
+
+/// `kinirl realism --data`: the model `weights` (by default the authors' published one) on one
+/// split of the dataset in `data`, with its own normalisation; writes `realism.json` into `data`.
+pub fn realism_of_dataset(data: &Path, weights: Option<&Path>, split: Split) -> Result<Realism> {
     let ds = Dataset::load(data, PathPolicy::Error)?;
-    let method = Method::trained(load_weights(&weights, &NetworkConfig::default())?);
+    let method = judge(weights)?;
     let bands = ds.manifest.as_ref().map_or_else(StatsConfig::default, |m| m.config.stats.clone());
     let r = realism(&method, ds.split(split), &ds.norm, &RunConfig::default(), &bands)?;
     crate::io::write_json_atomic(&data.join("realism.json"), &r)?;
     Ok(r)
+}
+
+/// `kinirl realism --samples`: the model `weights` on every sample of a directory in the
+/// authors' layout (such as their two real samples, see [`crate::data::real`]), normalised
+/// with `mean_std` — for a model trained here, its benchmark's `data_mean_std.mat`, as the
+/// transfer check does — e.g. to see which channels it reads to its cost on real data. Writes
+/// nothing: the directory may be the read-only reference folder.
+pub fn realism_of_samples(samples: &Path, mean_std: &Path, weights: Option<&Path>) -> Result<Realism> {
+    let items = crate::data::real::sample_files(samples)?
+        .iter()
+        .map(|f| Ok(Item::unlabelled(crate::data::sample::Sample::read(f, PathPolicy::Error)?, f)))
+        .collect::<Result<Vec<_>>>()?;
+    let norm = Normalisation::read(mean_std)?;
+    realism(&judge(weights)?, &items, &norm, &RunConfig::default(), &StatsConfig::default())
 }

@@ -58,6 +58,8 @@ fn the_cli_reports_errors_without_a_panic_trace() {
     std::fs::write(&bad_cfg, r#"{"train": {"lr": 0.001, "learning_rate": 2}}"#).unwrap();
     let weights = temp("weights.pth");
     std::fs::write(&weights, b"PK\x03\x04 a zip file").unwrap();
+    let no_samples = temp("no-samples");
+    std::fs::create_dir_all(&no_samples).unwrap();
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (vec!["predict", "--sample", not_mat.to_str().unwrap(), "--weights", "w", "--mean-std", "m"], "not-a-mat.mat"),
         (
@@ -66,6 +68,7 @@ fn the_cli_reports_errors_without_a_panic_trace() {
         ),
         (vec!["import-torch", weights.to_str().unwrap(), "/tmp/out.safetensors"], "zip"),
         (vec!["sweep", "run", "experiments/quick.json", "--shard", "3/2"], "shard"),
+        (vec!["realism", "--samples", no_samples.to_str().unwrap(), "--mean-std", "m.mat"], "no .mat sample files"),
     ];
     for (args, needle) in cases {
         let out = Command::new(bin).args(&args).current_dir(env!("CARGO_MANIFEST_DIR")).output().unwrap();

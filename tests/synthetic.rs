@@ -365,3 +365,27 @@ fn realism_groups_partition_the_samples_and_agree_with_them() {
     let bands: Vec<&str> = r.by_speed.iter().map(|g| g.name.as_str()).collect();
     assert!(bands.windows(2).all(|w| w[0] != "v ≥ 5.5 m/s" && w[1] != "v ≤ 3.5 m/s"), "slow to fast: {bands:?}");
 }
+
+/// `kinirl realism --samples` on the authors' real samples with their model and their own
+/// normalisation gives, sample by sample, the NLLs the transfer table's reference rows print.
+#[test]
+fn realism_of_real_samples_agrees_with_the_transfer_reference() {
+    let Some(reference) = common::reference_dir("realism of the real samples") else { return };
+    let dir = reference.join("upstream-example");
+    let r = kinirl::realism::realism_of_samples(&dir, &dir.join("data_mean_std.mat"), None).unwrap();
+    let cfg = kinirl::config::RunConfig::default();
+    let t = kinirl::transfer::authors_reference(&dir, &cfg, 0).unwrap();
+    assert_eq!(r.per_sample.len(), 2);
+    for ((id, full, kin), (with, without)) in r.per_sample.iter().zip(t.with_environment.iter().zip(&t.kinematics_only))
+    {
+        assert_eq!((id, id), (&with.sample, &without.sample));
+        assert!(
+            (full - with.nll).abs() < 1e-9 && (kin - without.nll).abs() < 1e-9,
+            "{id}: {full} {kin} against {} {}",
+            with.nll,
+            without.nll
+        );
+        // On real data the authors' model does better with its environment.
+        assert!(kin > full, "{id}");
+    }
+}

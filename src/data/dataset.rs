@@ -47,6 +47,21 @@ pub struct Item {
     pub info: ItemInfo,
 }
 
+impl Item {
+    /// A sample of a plain directory, read from `file`: its id the file's stem, its trajectory
+    /// type from its future, no situation, speed or junction labels.
+    pub fn unlabelled(sample: Sample, file: &Path) -> Item {
+        let info = ItemInfo {
+            id: file.file_stem().map(|x| x.to_string_lossy().to_string()).unwrap_or_default(),
+            trajectory_type: TrajectoryType::of_cells(&sample.future.cells),
+            situation: None,
+            speed_mps: None,
+            turned: None,
+        };
+        Item { sample, info }
+    }
+}
+
 /// A loaded dataset.
 #[derive(Clone, Debug)]
 pub struct Dataset {
@@ -129,17 +144,7 @@ impl Dataset {
                 for s in Split::ALL {
                     splits[split_index(s)] = plain_split_files(dir, s)?
                         .par_iter()
-                        .map(|f| {
-                            let sample = Sample::read(f, policy)?;
-                            let info = ItemInfo {
-                                id: f.file_stem().map(|x| x.to_string_lossy().to_string()).unwrap_or_default(),
-                                trajectory_type: TrajectoryType::of_cells(&sample.future.cells),
-                                situation: None,
-                                speed_mps: None,
-                                turned: None,
-                            };
-                            Ok(Item { sample, info })
-                        })
+                        .map(|f| Ok(Item::unlabelled(Sample::read(f, policy)?, f)))
                         .collect::<Result<_>>()?;
                 }
             }
