@@ -78,6 +78,15 @@ pub fn find_reference_dir() -> Option<std::path::PathBuf> {
     (dir.join("upstream-example").is_dir() && dir.join("golden").is_dir()).then_some(dir)
 }
 
+/// The authors' published weights (`upstream-example/example_weights6.34.pth` of the reference
+/// folder), or an error naming `who` needed them when the folder is not at hand.
+pub fn authors_weights(who: &str) -> crate::error::Result<std::path::PathBuf> {
+    let dir = find_reference_dir().ok_or_else(|| {
+        crate::error::Error::invalid(who, "the authors' reference folder (their weights) is not at hand: set KINIRL_REFERENCE_DIR (or, where the command has it, give --weights)")
+    })?;
+    Ok(dir.join("upstream-example/example_weights6.34.pth"))
+}
+
 /// The authors' reference data folder: `KINIRL_REFERENCE_DIR`, or `../shared/reference` beside
 /// the crate. `None` — after saying so loudly on stderr, naming `who` needed it — when it is
 /// absent, so that nothing that needs it passes in silence.

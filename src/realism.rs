@@ -13,7 +13,7 @@ use crate::data::features::{input_channels, Normalisation, KINEMATICS_ONLY_ENV};
 use crate::data::sample::{PathPolicy, ENV_CHANNELS};
 use crate::data::schema::Split;
 use crate::data::synthetic::config::StatsConfig;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::mdp::grid::Grid;
 use crate::method::Method;
 use crate::metrics::{self, mean_ci, MeanCi};
@@ -277,9 +277,7 @@ impl fmt::Display for Realism {
 fn judge(weights: Option<&Path>) -> Result<Method> {
     let weights = match weights {
         Some(w) => w.to_path_buf(),
-        None => crate::io::find_reference_dir()
-            .ok_or_else(|| Error::invalid("realism", "the authors' reference folder is not at hand: give --weights"))?
-            .join("upstream-example/example_weights6.34.pth"),
+        None => crate::io::authors_weights("realism")?,
     };
     Ok(Method::trained(load_weights(&weights, &NetworkConfig::default())?))
 }

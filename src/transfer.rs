@@ -114,10 +114,7 @@ pub struct AuthorsReference {
 /// Scores the authors' published model (from the reference folder) on the samples of `dir`,
 /// normalised with `dir`'s own `data_mean_std.mat`.
 pub fn authors_reference(dir: &Path, cfg: &RunConfig, seed: u64) -> Result<AuthorsReference> {
-    let weights = crate::io::find_reference_dir()
-        .ok_or_else(|| Error::invalid("transfer", "the authors' reference folder (their weights) is not at hand"))?
-        .join("upstream-example/example_weights6.34.pth");
-    let method = Method::trained(load_weights(&weights, &NetworkConfig::default())?);
+    let method = Method::trained(load_weights(&crate::io::authors_weights("transfer")?, &NetworkConfig::default())?);
     let samples = real::load_samples(dir)?;
     let norm = Normalisation::read(&dir.join(NORMALISATION_FILE))?;
     Ok(AuthorsReference {
