@@ -299,10 +299,7 @@ pub fn realism_of_dataset(data: &Path, weights: Option<&Path>, split: Split) -> 
 /// transfer check does — e.g. to see which channels it reads to its cost on real data. Writes
 /// nothing: the directory may be the read-only reference folder.
 pub fn realism_of_samples(samples: &Path, mean_std: &Path, weights: Option<&Path>) -> Result<Realism> {
-    let items = crate::data::real::sample_files(samples)?
-        .iter()
-        .map(|f| Ok(Item::unlabelled(crate::data::sample::Sample::read(f, PathPolicy::Error)?, f)))
-        .collect::<Result<Vec<_>>>()?;
+    let items: Vec<Item> = crate::data::real::load_samples(samples)?.into_iter().map(Item::unlabelled).collect();
     let norm = Normalisation::read(mean_std)?;
     realism(&judge(weights)?, &items, &norm, &RunConfig::default(), &StatsConfig::default())
 }

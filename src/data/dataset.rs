@@ -48,11 +48,11 @@ pub struct Item {
 }
 
 impl Item {
-    /// A sample of a plain directory, read from `file`: its id the file's stem, its trajectory
-    /// type from its future, no situation, speed or junction labels.
-    pub fn unlabelled(sample: Sample, file: &Path) -> Item {
+    /// A sample of a plain directory: its id its file's stem, its trajectory type from its
+    /// future, no situation, speed or junction labels.
+    pub fn unlabelled(sample: Sample) -> Item {
         let info = ItemInfo {
-            id: file.file_stem().map(|x| x.to_string_lossy().to_string()).unwrap_or_default(),
+            id: sample.source.file_stem().map(|x| x.to_string_lossy().to_string()).unwrap_or_default(),
             trajectory_type: TrajectoryType::of_cells(&sample.future.cells),
             situation: None,
             speed_mps: None,
@@ -144,7 +144,7 @@ impl Dataset {
                 for s in Split::ALL {
                     splits[split_index(s)] = plain_split_files(dir, s)?
                         .par_iter()
-                        .map(|f| Ok(Item::unlabelled(Sample::read(f, policy)?, f)))
+                        .map(|f| Ok(Item::unlabelled(Sample::read(f, policy)?)))
                         .collect::<Result<_>>()?;
                 }
             }
