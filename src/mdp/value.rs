@@ -199,7 +199,10 @@ simd_dispatch! {
             std::mem::swap(&mut a, &mut b);
         }
         let a = &a[view(&a)..];
-        let value = (0..rows).flat_map(|x| a[(x + 1) * w + 1..(x + 1) * w + 1 + c].iter().copied()).collect();
+        let mut value = Vec::with_capacity(rows * c);
+        for x in 1..=rows {
+            value.extend_from_slice(&a[x * w + 1..x * w + 1 + c]);
+        }
         (value, iterations, residual)
     }
 }
@@ -231,7 +234,7 @@ fn authors_sweep_avx512(a: &[f64], [lo, hi, w]: [usize; 3], r: &[f64], out: &mut
     assert!(lo >= w && w >= 8 && n.is_multiple_of(8) && hi + w <= a.len() && r.len() == n && out.len() == n);
     let (p, g) = (a.as_ptr(), _mm512_set1_pd(gamma));
     let magnitude = _mm512_set1_epi64(i64::MAX);
-    let mut largest = _mm512_setzero_si512();
+    let mut largest = _mm512_setzero_pd();
     // SAFETY (every load and store below): the assertion keeps `lo − 8 … hi + 8` and
     // `lo − w … hi + w` inside `a`, and `0 … n` inside `r` and `out`.
     let (mut before, mut here) = unsafe { (_mm512_loadu_pd(p.add(lo - 8)), _mm512_loadu_pd(p.add(lo))) };
@@ -251,13 +254,14 @@ fn authors_sweep_avx512(a: &[f64], [lo, hi, w]: [usize; 3], r: &[f64], out: &mut
             _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(_mm512_castpd_si512(here), _mm512_castpd_si512(before)));
         let v =
             _mm512_add_pd(reward, _mm512_mul_pd(g, _mm512_max_pd(_mm512_max_pd(right, up), _mm512_max_pd(left, down))));
-        let d = _mm512_sub_pd(v, here);
-        let bits = _mm512_and_si512(_mm512_castpd_si512(d), magnitude);
-        largest = _mm512_mask_max_epi64(largest, _mm512_cmp_pd_mask::<_CMP_ORD_Q>(d, d), largest, bits);
+        // |change|, then `vmaxpd`, which returns its second operand when either is NaN: a ghost
+        // cell's NaN change leaves `largest` as it was, with no mask.
+        let change = _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(_mm512_sub_pd(v, here)), magnitude));
+        largest = _mm512_max_pd(change, largest);
         unsafe { _mm512_storeu_pd(out.as_mut_ptr().add(i), v) };
         (before, here) = (here, after);
     }
-    _mm512_reduce_max_epi64(largest)
+    _mm512_reduce_max_epi64(_mm512_castpd_si512(largest))
 }
 
 /// Runs value iteration for `reward` (row-major, one value per cell) on `grid`. For the soft
