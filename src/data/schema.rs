@@ -241,6 +241,10 @@ pub struct SceneInfo {
     /// manifests written before the option existed.
     #[serde(default)]
     pub trail_dirt: f64,
+    /// Darkening of the ground under full tall cover (`sensor.canopy_shade`); 0 in manifests
+    /// written before the option existed.
+    #[serde(default)]
+    pub canopy_shade: f64,
     /// Routes driven.
     pub routes: usize,
     /// Routes truncated because they entered an obstacle or left the scene.
@@ -301,7 +305,7 @@ mod tests {
     }
 
     #[test]
-    fn a_scene_written_before_the_trail_colour_options_reads_as_their_defaults() {
+    fn a_scene_written_before_the_colour_options_reads_as_their_defaults() {
         let old = r#"{"scene": 3, "split": "test", "base_elevation_m": 380.5, "orientations_deg": [10.0, 100.0],
             "trails": 9, "junctions": 10, "clearings": 5, "brightness": 0.9, "colour_temperature": 0.01,
             "trail_roughness": 1.0, "routes": 12, "truncated_routes": 0, "samples": 25}"#;
@@ -309,6 +313,7 @@ mod tests {
         assert_eq!(info.trail_brightness, 1.0);
         assert_eq!(serde_json::to_value(&info).unwrap()["trail_brightness"], 1.0);
         assert_eq!((info.trail_dirt, serde_json::to_value(&info).unwrap()["trail_dirt"].as_f64()), (0.0, Some(0.0)));
+        assert_eq!(info.canopy_shade, 0.0);
         // Any other field missing, or one it does not know, is still an error.
         assert!(serde_json::from_str::<SceneInfo>(&old.replace(r#""routes": 12, "#, "")).is_err());
         assert!(serde_json::from_str::<SceneInfo>(&old.replace(r#""scene": 3"#, r#""scene": 3, "x": 1"#)).is_err());

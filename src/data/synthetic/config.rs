@@ -472,6 +472,18 @@ pub struct SensorConfig {
     /// out of its distribution, but the transfer check improved on seed 0's benchmark only
     /// (README, Realism).
     pub trail_dirt: Span,
+    /// Per-scene darkening of the ground under and beside tall cover (trees and bushes),
+    /// drawn uniformly: a cell of bare ground, grass or trail whose surroundings are all tall
+    /// cover is this much darker (every colour channel), one in the open not at all, in
+    /// proportion to the share of tall cover within about [`SensorConfig::canopy_radius_m`]
+    /// (shade, and the under-canopy light a vehicle's camera sees). A trail through woodland
+    /// is then darker than one across open ground, as shade makes it, and a model has to
+    /// recognise a shaded trail by more than its brightness. Default [0, 0] (off).
+    pub canopy_shade: Span,
+    /// Standard deviation of the Gaussian over which the share of tall cover around a cell
+    /// is taken for [`SensorConfig::canopy_shade`], m (the reach of a canopy's shadow).
+    /// Default 2.
+    pub canopy_radius_m: f64,
 }
 
 impl Default for SensorConfig {
@@ -494,6 +506,8 @@ impl Default for SensorConfig {
             trail_roughness: [1.0, 1.0],
             trail_brightness: [1.0, 1.0],
             trail_dirt: [0.0, 0.0],
+            canopy_shade: [0.0, 0.0],
+            canopy_radius_m: 2.0,
         }
     }
 }
@@ -1020,11 +1034,15 @@ impl GeneratorConfig {
                 && e.variance_wavelength_m > 0.0
                 && span_ok(e.trail_roughness, 1e-3, 1e3)
                 && span_ok(e.trail_brightness, 0.05, 4.0)
-                && span_ok(e.trail_dirt, 0.0, 1.0),
+                && span_ok(e.trail_dirt, 0.0, 1.0)
+                && span_ok(e.canopy_shade, 0.0, 1.0)
+                && e.canopy_radius_m > 0.0
+                && e.canopy_radius_m <= 10.0,
             "sensor",
             "noise levels ≥ 0, clip > 0, brightness and vegetation_brightness in [0, 4], \
              colour_blur_m and verge_m in [0, 10] m (verge > 0), variance_coherence in [0, 1], \
-             trail_roughness in [0.001, 1000], trail_brightness in [0.05, 4], trail_dirt in [0, 1]",
+             trail_roughness in [0.001, 1000], trail_brightness in [0.05, 4], trail_dirt and \
+             canopy_shade in [0, 1], canopy_radius_m in (0, 10] m",
         )?;
         check(
             e.verge_m[1] <= self.cover.shoulder_m + 1.0,

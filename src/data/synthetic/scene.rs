@@ -130,7 +130,8 @@ impl World {
         let mut rng = stream(seed, "surface", s);
         let roughness = draw_log(&mut rng, config.sensor.trail_roughness);
         let brightness = draw_log(&mut rng, config.sensor.trail_brightness);
-        let surface = TrailSurface { roughness, brightness, dirt: draw(&mut rng, config.sensor.trail_dirt) };
+        let dirt = draw(&mut rng, config.sensor.trail_dirt);
+        let surface = TrailSurface { roughness, brightness, dirt, shade: draw(&mut rng, config.sensor.canopy_shade) };
         let features = FeatureMap::measure(
             &mut stream(seed, "sensor", s),
             &terrain,
@@ -303,6 +304,7 @@ pub fn run(config: &GeneratorConfig, seed: u64, scene: usize) -> Result<SceneRun
         trail_roughness: world.features.surface.roughness,
         trail_brightness: world.features.surface.brightness,
         trail_dirt: world.features.surface.dirt,
+        canopy_shade: world.features.surface.shade,
         routes: routes.len(),
         truncated_routes: truncated,
         samples: samples.len(),

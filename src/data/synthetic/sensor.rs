@@ -19,7 +19,9 @@
 //!   [`SensorConfig::trail_brightness`] and mixed with the dirt class's by its
 //!   [`SensorConfig::trail_dirt`]), scaled on vegetation classes by a
 //!   per-scene factor (season, vigour), by a spatially coherent `tint` (soil moisture) and by
-//!   a per-cell `luminance` texture; within [`SensorConfig::verge_m`] of a trail's edge it
+//!   a per-cell `luminance` texture, and on the ground (not on the tall cover itself) darkened
+//!   by the scene's [`SensorConfig::canopy_shade`] times the share of tall cover around it
+//!   (the shade of a trail through woodland); within [`SensorConfig::verge_m`] of a trail's edge it
 //!   fades from the trail's colour into the neighbouring class's (the worn verge), and on a
 //!   worn track across a clearing it is moved towards the trail's by the wear (as is the
 //!   roughness median, geometrically; see `crossings`). `G_σ` is a
@@ -93,12 +95,16 @@ pub struct TrailSurface {
     pub brightness: f64,
     /// Share of the dirt class's colour in it ([`SensorConfig::trail_dirt`]).
     pub dirt: f64,
+    /// Darkening of the ground (the trail's and every other traversable class's) under full
+    /// tall cover ([`SensorConfig::canopy_shade`]).
+    pub shade: f64,
 }
 
 impl FeatureMap {
     /// Simulates the sensor over a scene whose trail surface is `surface.roughness` times as
     /// rough as the trail class's median and coloured `surface.brightness` times the trail
-    /// class's colour mixed with a share `surface.dirt` of the dirt class's.
+    /// class's colour mixed with a share `surface.dirt` of the dirt class's, and whose ground
+    /// is darkened by `surface.shade` times its [`canopy`].
     pub fn measure(
         rng: &mut ChaCha8Rng,
         terrain: &Terrain,
@@ -130,6 +136,7 @@ impl FeatureMap {
             (1.0 - t) * classes.trail.rgb[c] * surface.brightness + t * classes.dirt.rgb[c]
         });
         let trail_median = classes.trail.variance_median * surface.roughness;
+        let canopy = if surface.shade > 0.0 { canopy(cover, config.canopy_radius_m) } else { vec![0.0; n] };
         let mut channels: [Vec<f32>; CHANNELS] = std::array::from_fn(|_| Vec::with_capacity(n));
         let mut colours: [Vec<f64>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
         for (k, &coherent) in coherent.iter().enumerate() {
@@ -148,6 +155,8 @@ impl FeatureMap {
                 (roughness + terrain.slope_sq(i, j) / 12.0 + config.variance_floor).min(config.variance_clip);
             let shade = (1.0 + config.tint_amplitude * tint.at(i as f64 + 0.5, j as f64 + 0.5))
                 * (1.0 + config.luminance_noise * normal());
+            // Ground in the shade of tall cover (the cover's own colour is its lit canopy's).
+            let shade = if class.is_obstacle() { shade } else { shade * (1.0 - surface.shade * canopy[k]) };
             // The cell's own surface colour: the scene's trail colour on a trail, the class's
             // (scaled by the scene's vegetation on living cover) elsewhere.
             let own = match class {
@@ -189,6 +198,14 @@ impl FeatureMap {
         }
         out
     }
+}
+
+/// The share of tall cover (trees and bushes) around each cell, row-major: their indicator
+/// blurred by a Gaussian of standard deviation `radius_m` (0 in the open, 1 inside a thicket).
+pub fn canopy(cover: &CoverMap, radius_m: f64) -> Vec<f64> {
+    let tall: Vec<f64> =
+        cover.class.iter().map(|&c| f64::from(u8::from(matches!(c, Cover::Tree | Cover::Bush)))).collect();
+    gaussian_blur(&tall, cover.side, radius_m)
 }
 
 /// `v` shifted and scaled to zero mean and unit standard deviation (unchanged if constant).
@@ -254,7 +271,7 @@ mod tests {
             &cover,
             &c.classes,
             &c.sensor,
-            TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 0.0 },
+            TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 0.0, shade: 0.0 },
         );
         let mean = |ch: usize, pick: &dyn Fn(Cover) -> bool| {
             let v: Vec<f64> =
@@ -285,7 +302,7 @@ mod tests {
         let side = 120;
         let (c, terrain, cover) = scene(4, side, 0.4);
         let measure = |roughness| {
-            let surface = TrailSurface { roughness, brightness: 1.0, dirt: 0.0 };
+            let surface = TrailSurface { roughness, brightness: 1.0, dirt: 0.0, shade: 0.0 };
             FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
         };
         let (smooth, rough) = (measure(0.5), measure(3.0));
@@ -318,7 +335,8 @@ mod tests {
         let measure = |surface| {
             FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
         };
-        let (plain, changed) = (measure(TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 0.0 }), measure(surface));
+        let (plain, changed) =
+            (measure(TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 0.0, shade: 0.0 }), measure(surface));
         assert_eq!(plain.channels[..2], changed.channels[..2], "height and variance do not depend on the colour");
         // Beyond the widest verge and the blur's reach (10 cells from any trail cell) the
         // colours are the same draws.
@@ -349,8 +367,9 @@ mod tests {
     #[test]
     fn trail_brightness_scales_the_trail_colour_alone() {
         // Darker by about the factor (less where the blur mixes in the verge), in every channel.
-        for (ch, mean) in
-            trail_colour_ratios(TrailSurface { roughness: 1.0, brightness: 0.8, dirt: 0.0 }).iter().enumerate()
+        for (ch, mean) in trail_colour_ratios(TrailSurface { roughness: 1.0, brightness: 0.8, dirt: 0.0, shade: 0.0 })
+            .iter()
+            .enumerate()
         {
             assert!((0.8..0.9).contains(mean), "channel {ch}: mean dark / pale on the trail {mean}");
         }
@@ -360,8 +379,35 @@ mod tests {
     fn trail_dirt_gives_the_trail_the_dirt_class_colour() {
         // Dirt (160, 148, 124) against the trail's (222, 210, 200): darker, and bluer channels
         // more so (0.72, 0.70, 0.62 at full share; less where the blur mixes in the verge).
-        let [r, g, b] = trail_colour_ratios(TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 1.0 });
+        let [r, g, b] = trail_colour_ratios(TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 1.0, shade: 0.0 });
         assert!((0.7..0.85).contains(&r) && (0.68..0.85).contains(&g), "red {r}, green {g}");
         assert!(b < g - 0.04 && b > 0.6, "blue {b} against green {g}");
+    }
+    #[test]
+    fn canopy_shade_darkens_the_ground_under_tall_cover_alone() {
+        let side = 120;
+        let (c, terrain, cover) = scene(4, side, 0.4);
+        let canopy = canopy(&cover, c.sensor.canopy_radius_m);
+        assert!(canopy.iter().all(|v| (0.0..=1.0 + 1e-12).contains(v)));
+        let measure = |shade| {
+            let surface = TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 0.0, shade };
+            FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
+        };
+        let (plain, shaded) = (measure(0.0), measure(0.6));
+        assert_eq!(plain.channels[..2], shaded.channels[..2], "height and variance do not depend on the shade");
+        // Mean shaded / plain over the ground cells whose canopy lies in `range`.
+        let ratio = |range: std::ops::Range<f64>| {
+            let ks: Vec<usize> =
+                (0..side * side).filter(|&k| !cover.class[k].is_obstacle() && range.contains(&canopy[k])).collect();
+            assert!(ks.len() > 30, "{} cells with canopy in {range:?}", ks.len());
+            let r: f64 = ks.iter().map(|&k| f64::from(shaded.channels[3][k] / plain.channels[3][k].max(1.0))).sum();
+            r / ks.len() as f64
+        };
+        // 1 − 0.6 · canopy before the colour blur, which mixes in the unshaded colours of the
+        // tall cover beside (and so lifts the ground between trees most).
+        let (open, edge, under) = (ratio(0.0..0.02), ratio(0.25..0.45), ratio(0.5..1.1));
+        assert!(open > 0.97, "open ground {open}");
+        assert!((0.75..0.9).contains(&edge), "beside tall cover {edge}");
+        assert!(under < edge - 0.01, "under tall cover {under} against beside it {edge}");
     }
 }
