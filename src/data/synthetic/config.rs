@@ -478,7 +478,9 @@ pub struct SensorConfig {
     /// proportion to the share of tall cover within about [`SensorConfig::canopy_radius_m`]
     /// (shade, and the under-canopy light a vehicle's camera sees). A trail through woodland
     /// is then darker than one across open ground, as shade makes it, and a model has to
-    /// recognise a shaded trail by more than its brightness. Default [0, 0] (off).
+    /// recognise a shaded trail by more than its brightness. Default [0, 0] (off): with
+    /// [0, 0.8] the judge and the authors' reading of our blue were unchanged and the transfer
+    /// check's narrow trail no better on seed 0's benchmark or on seed 33's (README, Realism).
     pub canopy_shade: Span,
     /// Standard deviation of the Gaussian over which the share of tall cover around a cell
     /// is taken for [`SensorConfig::canopy_shade`], m (the reach of a canopy's shadow).
