@@ -19,13 +19,13 @@
 //!   [`SensorConfig::trail_brightness`] and mixed with the dirt class's by its
 //!   [`SensorConfig::trail_dirt`]), scaled on vegetation classes by a
 //!   per-scene factor (season, vigour), by a spatially coherent `tint` (soil moisture) and by
-//!   a per-cell `luminance` texture, and on the ground (not on the tall cover itself) darkened
-//!   by the scene's [`SensorConfig::canopy_shade`] times the share of tall cover around it
-//!   (the shade of a trail through woodland); within [`SensorConfig::verge_m`] of a trail's edge it
-//!   fades from the trail's colour into the neighbouring class's (the worn verge), and on a
-//!   worn track across a clearing it is moved towards the trail's by the wear (as is the
-//!   roughness median, geometrically; see `crossings`). `G_σ` is a
-//!   Gaussian of standard deviation σ drawn per scene ([`SensorConfig::colour_blur_m`]): a
+//!   a per-cell `luminance` texture, and on the ground (not on the tall cover itself)
+//!   darkened by the scene's [`SensorConfig::canopy_shade`] times the share of tall cover
+//!   around it (the shade of a trail through woodland); within [`SensorConfig::verge_m`] of a
+//!   trail's edge it fades from the trail's colour into the neighbouring class's (the worn
+//!   verge), and on a worn track across a clearing it is moved towards the trail's by the
+//!   wear (as is the roughness median, geometrically; see `crossings`). `G_σ` is a Gaussian
+//!   of standard deviation σ drawn per scene ([`SensorConfig::colour_blur_m`]): a
 //!   cell's mean colour averages camera pixels whose footprint and registration error span
 //!   more than the cell, which is why the real maps are smooth (their colour autocorrelation
 //!   length is 6–10 cells; see `kinirl dataset-stats --compare-real`). `brightness` and
@@ -104,7 +104,7 @@ impl FeatureMap {
     /// Simulates the sensor over a scene whose trail surface is `surface.roughness` times as
     /// rough as the trail class's median and coloured `surface.brightness` times the trail
     /// class's colour mixed with a share `surface.dirt` of the dirt class's, and whose ground
-    /// is darkened by `surface.shade` times its [`canopy`].
+    /// is darkened by `surface.shade` times the share of tall cover around each cell.
     pub fn measure(
         rng: &mut ChaCha8Rng,
         terrain: &Terrain,
@@ -202,7 +202,7 @@ impl FeatureMap {
 
 /// The share of tall cover (trees and bushes) around each cell, row-major: their indicator
 /// blurred by a Gaussian of standard deviation `radius_m` (0 in the open, 1 inside a thicket).
-pub fn canopy(cover: &CoverMap, radius_m: f64) -> Vec<f64> {
+fn canopy(cover: &CoverMap, radius_m: f64) -> Vec<f64> {
     let tall: Vec<f64> =
         cover.class.iter().map(|&c| f64::from(u8::from(matches!(c, Cover::Tree | Cover::Bush)))).collect();
     gaussian_blur(&tall, cover.side, radius_m)
@@ -383,6 +383,7 @@ mod tests {
         assert!((0.7..0.85).contains(&r) && (0.68..0.85).contains(&g), "red {r}, green {g}");
         assert!(b < g - 0.04 && b > 0.6, "blue {b} against green {g}");
     }
+
     #[test]
     fn canopy_shade_darkens_the_ground_under_tall_cover_alone() {
         let side = 120;
