@@ -245,6 +245,10 @@ pub struct SceneInfo {
     /// written before the option existed.
     #[serde(default)]
     pub canopy_shade: f64,
+    /// Share of the verge inside the trail's edge (`sensor.verge_inside`); 0 in manifests
+    /// written before the option existed.
+    #[serde(default)]
+    pub verge_inside: f64,
     /// Routes driven.
     pub routes: usize,
     /// Routes truncated because they entered an obstacle or left the scene.
@@ -313,7 +317,7 @@ mod tests {
         assert_eq!(info.trail_brightness, 1.0);
         assert_eq!(serde_json::to_value(&info).unwrap()["trail_brightness"], 1.0);
         assert_eq!((info.trail_dirt, serde_json::to_value(&info).unwrap()["trail_dirt"].as_f64()), (0.0, Some(0.0)));
-        assert_eq!(info.canopy_shade, 0.0);
+        assert_eq!((info.canopy_shade, info.verge_inside), (0.0, 0.0));
         // Any other field missing, or one it does not know, is still an error.
         assert!(serde_json::from_str::<SceneInfo>(&old.replace(r#""routes": 12, "#, "")).is_err());
         assert!(serde_json::from_str::<SceneInfo>(&old.replace(r#""scene": 3"#, r#""scene": 3, "x": 1"#)).is_err());

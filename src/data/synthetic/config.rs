@@ -433,7 +433,8 @@ pub struct SensorConfig {
     /// (6–10 cells) and cell-scale residual (4–6 units) come from this blur. Default [0.9, 1.5].
     pub colour_blur_m: Span,
     /// Width of a trail's worn verge, over which its colour fades into the neighbouring
-    /// class's, m, drawn per scene. Default [0.5, 2.5].
+    /// class's, m, drawn per scene (by default the whole verge lies outside the trail's edge;
+    /// see [`SensorConfig::verge_inside`]). Default [0.5, 2.5].
     pub verge_m: Span,
     /// Per-scene factor on the colours of the vegetation classes (season and vigour; the two
     /// real crops' vegetation differs by ×1.3–1.5 in brightness, their trails by ×1.15).
@@ -486,6 +487,17 @@ pub struct SensorConfig {
     /// is taken for [`SensorConfig::canopy_shade`], m (the reach of a canopy's shadow).
     /// Default 2.
     pub canopy_radius_m: f64,
+    /// Per-scene share of the verge ([`SensorConfig::verge_m`]) that lies inside the trail's
+    /// edge, drawn uniformly: the colour fades from the trail's, at that depth inside the
+    /// edge, into the shoulder's short grass at the edge and the neighbouring class's beyond
+    /// it, while the trail's surface stays as smooth as the trail class's to its edge (the
+    /// worn, grass-strewn margin of a track, or its shaded sides). With 0 the bright band
+    /// includes the verge's grass beside the trail; with more, the smooth ground is wider than
+    /// the bright band, as on both real samples (their low-variance ground spans 8–13 m
+    /// across the path, their luminance's half-maximum width 6–7 m, and the path runs at half
+    /// the band's half width from its middle, our 96th percentile; `kinirl dataset-stats
+    /// --compare-real`). Default [0, 0] (off).
+    pub verge_inside: Span,
 }
 
 impl Default for SensorConfig {
@@ -510,6 +522,7 @@ impl Default for SensorConfig {
             trail_dirt: [0.0, 0.0],
             canopy_shade: [0.0, 0.0],
             canopy_radius_m: 2.0,
+            verge_inside: [0.0, 0.0],
         }
     }
 }
@@ -1039,12 +1052,13 @@ impl GeneratorConfig {
                 && span_ok(e.trail_dirt, 0.0, 1.0)
                 && span_ok(e.canopy_shade, 0.0, 1.0)
                 && e.canopy_radius_m > 0.0
-                && e.canopy_radius_m <= 10.0,
+                && e.canopy_radius_m <= 10.0
+                && span_ok(e.verge_inside, 0.0, 1.0),
             "sensor",
             "noise levels ≥ 0, clip > 0, brightness and vegetation_brightness in [0, 4], \
              colour_blur_m and verge_m in [0, 10] m (verge > 0), variance_coherence in [0, 1], \
-             trail_roughness in [0.001, 1000], trail_brightness in [0.05, 4], trail_dirt and \
-             canopy_shade in [0, 1], canopy_radius_m in (0, 10] m",
+             trail_roughness in [0.001, 1000], trail_brightness in [0.05, 4], trail_dirt, \
+             canopy_shade and verge_inside in [0, 1], canopy_radius_m in (0, 10] m",
         )?;
         check(
             e.verge_m[1] <= self.cover.shoulder_m + 1.0,

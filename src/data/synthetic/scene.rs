@@ -131,7 +131,14 @@ impl World {
         let roughness = draw_log(&mut rng, config.sensor.trail_roughness);
         let brightness = draw_log(&mut rng, config.sensor.trail_brightness);
         let dirt = draw(&mut rng, config.sensor.trail_dirt);
-        let surface = TrailSurface { roughness, brightness, dirt, shade: draw(&mut rng, config.sensor.canopy_shade) };
+        let shade = draw(&mut rng, config.sensor.canopy_shade);
+        let surface = TrailSurface {
+            roughness,
+            brightness,
+            dirt,
+            shade,
+            verge_inside: draw(&mut rng, config.sensor.verge_inside),
+        };
         let features = FeatureMap::measure(
             &mut stream(seed, "sensor", s),
             &terrain,
@@ -305,6 +312,7 @@ pub fn run(config: &GeneratorConfig, seed: u64, scene: usize) -> Result<SceneRun
         trail_brightness: world.features.surface.brightness,
         trail_dirt: world.features.surface.dirt,
         canopy_shade: world.features.surface.shade,
+        verge_inside: world.features.surface.verge_inside,
         routes: routes.len(),
         truncated_routes: truncated,
         samples: samples.len(),

@@ -23,7 +23,8 @@
 //!   darkened by the scene's [`SensorConfig::canopy_shade`] times the share of tall cover
 //!   around it (the shade of a trail through woodland); within [`SensorConfig::verge_m`] of a
 //!   trail's edge it fades from the trail's colour into the neighbouring class's (the worn
-//!   verge), and on a worn track across a clearing it is moved towards the trail's by the
+//!   verge; a per-scene share [`SensorConfig::verge_inside`] of it on the trail's surface,
+//!   fading into the shoulder's short grass), and on a worn track across a clearing it is moved towards the trail's by the
 //!   wear (as is the roughness median, geometrically; see `crossings`). `G_σ` is a Gaussian
 //!   of standard deviation σ drawn per scene ([`SensorConfig::colour_blur_m`]): a
 //!   cell's mean colour averages camera pixels whose footprint and registration error span
@@ -98,6 +99,15 @@ pub struct TrailSurface {
     /// Darkening of the ground (the trail's and every other traversable class's) under full
     /// tall cover ([`SensorConfig::canopy_shade`]).
     pub shade: f64,
+    /// Share of the verge inside the trail's edge ([`SensorConfig::verge_inside`]).
+    pub verge_inside: f64,
+}
+
+impl Default for TrailSurface {
+    /// The trail class's own surface: no factor, no dirt, no shade, the verge outside.
+    fn default() -> Self {
+        TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 0.0, shade: 0.0, verge_inside: 0.0 }
+    }
 }
 
 impl FeatureMap {
@@ -119,6 +129,7 @@ impl FeatureMap {
             Lighting { brightness: draw(rng, config.brightness), temperature: draw(rng, config.colour_temperature) };
         let blur_m = draw(rng, config.colour_blur_m);
         let verge_m = draw(rng, config.verge_m);
+        let inside = surface.verge_inside * verge_m;
         let vegetation = draw(rng, config.vegetation_brightness);
         let tint = Noise2::new(rng, side as f64, config.tint_wavelength_m);
         let patches = Noise2::new(rng, side as f64, config.variance_wavelength_m);
@@ -157,16 +168,19 @@ impl FeatureMap {
                 * (1.0 + config.luminance_noise * normal());
             // Ground in the shade of tall cover (the cover's own colour is its lit canopy's).
             let shade = if class.is_obstacle() { shade } else { shade * (1.0 - surface.shade * canopy[k]) };
-            // The cell's own surface colour: the scene's trail colour on a trail, the class's
-            // (scaled by the scene's vegetation on living cover) elsewhere.
+            // The colour the verge fades into: on a trail the shoulder's short grass (the
+            // trail's own colour lies at the verge's inner end), the class's elsewhere (scaled
+            // by the scene's vegetation on living cover).
             let own = match class {
-                Cover::Trail => trail_rgb,
+                Cover::Trail => classes.short_grass.rgb.map(|v| vegetation * v),
                 c if c.is_vegetation() => p.rgb.map(|v| vegetation * v),
                 _ => p.rgb,
             };
-            let d = cover.trail_edge_m[k];
-            let verge =
-                if class != Cover::Trail && !class.is_obstacle() && d < verge_m { d.max(0.0) / verge_m } else { 1.0 };
+            // How far into the verge the cell lies, 0 at its inner end (inside the trail's
+            // edge by `inside`), 1 beyond it; tall cover keeps its own colour. With the verge
+            // outside (`inside` = 0) every trail cell gets exactly the trail's colour.
+            let d = cover.trail_edge_m[k] + inside;
+            let verge = if class.is_obstacle() || d >= verge_m { 1.0 } else { d.max(0.0) / verge_m };
             let verge = verge.min(1.0 - wear);
             channels[0].push(height as f32);
             channels[1].push(variance as f32);
@@ -271,7 +285,7 @@ mod tests {
             &cover,
             &c.classes,
             &c.sensor,
-            TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 0.0, shade: 0.0 },
+            TrailSurface::default(),
         );
         let mean = |ch: usize, pick: &dyn Fn(Cover) -> bool| {
             let v: Vec<f64> =
@@ -302,7 +316,7 @@ mod tests {
         let side = 120;
         let (c, terrain, cover) = scene(4, side, 0.4);
         let measure = |roughness| {
-            let surface = TrailSurface { roughness, brightness: 1.0, dirt: 0.0, shade: 0.0 };
+            let surface = TrailSurface { roughness, ..Default::default() };
             FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
         };
         let (smooth, rough) = (measure(0.5), measure(3.0));
@@ -335,8 +349,7 @@ mod tests {
         let measure = |surface| {
             FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
         };
-        let (plain, changed) =
-            (measure(TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 0.0, shade: 0.0 }), measure(surface));
+        let (plain, changed) = (measure(TrailSurface::default()), measure(surface));
         assert_eq!(plain.channels[..2], changed.channels[..2], "height and variance do not depend on the colour");
         // Beyond the widest verge and the blur's reach (10 cells from any trail cell) the
         // colours are the same draws.
@@ -367,9 +380,7 @@ mod tests {
     #[test]
     fn trail_brightness_scales_the_trail_colour_alone() {
         // Darker by about the factor (less where the blur mixes in the verge), in every channel.
-        for (ch, mean) in trail_colour_ratios(TrailSurface { roughness: 1.0, brightness: 0.8, dirt: 0.0, shade: 0.0 })
-            .iter()
-            .enumerate()
+        for (ch, mean) in trail_colour_ratios(TrailSurface { brightness: 0.8, ..Default::default() }).iter().enumerate()
         {
             assert!((0.8..0.9).contains(mean), "channel {ch}: mean dark / pale on the trail {mean}");
         }
@@ -379,9 +390,34 @@ mod tests {
     fn trail_dirt_gives_the_trail_the_dirt_class_colour() {
         // Dirt (160, 148, 124) against the trail's (222, 210, 200): darker, and bluer channels
         // more so (0.72, 0.70, 0.62 at full share; less where the blur mixes in the verge).
-        let [r, g, b] = trail_colour_ratios(TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 1.0, shade: 0.0 });
+        let [r, g, b] = trail_colour_ratios(TrailSurface { dirt: 1.0, ..Default::default() });
         assert!((0.7..0.85).contains(&r) && (0.68..0.85).contains(&g), "red {r}, green {g}");
         assert!(b < g - 0.04 && b > 0.6, "blue {b} against green {g}");
+    }
+
+    #[test]
+    fn verge_inside_fades_the_trail_colour_towards_its_edge_alone() {
+        // Only colours near the trail change, and a trail cell never gets brighter (the
+        // shoulder's grass is darker than the trail in every channel).
+        let inside = TrailSurface { verge_inside: 1.0, ..Default::default() };
+        let [r, g, b] = trail_colour_ratios(inside);
+        assert!(r < 0.95 && g < 0.95 && b < 0.95, "mean inside / outside on the trail {r}, {g}, {b}");
+        // Darker at the edge than in the trail's middle, where the trail's colour remains.
+        let side = 120;
+        let (c, terrain, cover) = scene(4, side, 0.4);
+        let measure = |surface| {
+            FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
+        };
+        let (plain, faded) = (measure(TrailSurface::default()), measure(inside));
+        let ratio = |depth: std::ops::Range<f64>| {
+            let ks: Vec<usize> = (0..side * side)
+                .filter(|&k| cover.class[k] == Cover::Trail && depth.contains(&-cover.trail_edge_m[k]))
+                .collect();
+            assert!(ks.len() > 30, "{} trail cells {depth:?} m inside the edge", ks.len());
+            ks.iter().map(|&k| f64::from(faded.channels[3][k] / plain.channels[3][k])).sum::<f64>() / ks.len() as f64
+        };
+        let (edge, middle) = (ratio(0.0..1.0), ratio(2.5..10.0));
+        assert!(edge < 0.93 && middle > 0.95 && edge < middle - 0.05, "edge {edge}, middle {middle}");
     }
 
     #[test]
@@ -391,7 +427,7 @@ mod tests {
         let canopy = canopy(&cover, c.sensor.canopy_radius_m);
         assert!(canopy.iter().all(|v| (0.0..=1.0 + 1e-12).contains(v)));
         let measure = |shade| {
-            let surface = TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 0.0, shade };
+            let surface = TrailSurface { shade, ..Default::default() };
             FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
         };
         let (plain, shaded) = (measure(0.0), measure(0.6));
