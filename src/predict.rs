@@ -1,12 +1,14 @@
 //! Inference on one sample (`kinirl predict`): reward map, value iteration, policy, visitation
-//! forecast, and — when the sample has a future path — its NLL and sampled Hausdorff distance;
-//! written as `prediction.json` and PNG panels.
+//! forecast, and — when the sample has a future path — its NLL, move by move (the policy's
+//! probability of each action at every cell the path leaves: which moves cost the NLL, and
+//! where the policy wanted to go instead) and sampled Hausdorff distance; written as
+//! `prediction.json` and PNG panels.
 
 use crate::data::features::{input_channels, FeatureConfig, Kinematics, Normalisation};
 use crate::data::sample::{PathPolicy, Sample};
 use crate::error::{Error, Result};
 use crate::irl;
-use crate::mdp::{self, svf, Cell, Policy, ValueIterationConfig, ValueResult};
+use crate::mdp::{self, svf, Cell, Grid, Policy, ValueIterationConfig, ValueResult, ACTION_NAMES, N_ACTIONS};
 use crate::method::{self, Objective};
 use crate::metrics::{self, Nll, SampledMetrics};
 use crate::nn::checkpoint::load_weights;
@@ -77,6 +79,37 @@ pub struct Prediction {
     pub nll: Option<Nll>,
     /// Sampled-path metrics against the future path.
     pub sampled: Option<SampledMetrics>,
+    /// The future path's moves as the policy scores them (empty without a future).
+    pub moves: Vec<Move>,
+}
+
+/// One move of the future path as the policy scores it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Move {
+    /// The cell the move leaves.
+    pub cell: Cell,
+    /// The move taken (one of [`ACTION_NAMES`]).
+    pub action: &'static str,
+    /// `π(a | cell)` of every action, in the order of [`ACTION_NAMES`].
+    pub prob: [f64; N_ACTIONS],
+    /// `−log π` of the move taken (the path's NLL is their sum over its number of cells).
+    pub nll: f64,
+}
+
+/// The moves of `path` (4-connected, checked by the NLL before) under `policy`.
+fn moves(policy: &Policy, path: &[Cell]) -> Vec<Move> {
+    path.windows(2)
+        .map(|w| {
+            let s = policy.grid.index(w[0]);
+            let a = Grid::action_between(w[0], w[1]).expect("a 4-connected path");
+            Move {
+                cell: w[0],
+                action: ACTION_NAMES[a],
+                prob: std::array::from_fn(|b| policy.log_prob[b][s].exp()),
+                nll: -policy.log_prob[a][s],
+            }
+        })
+        .collect()
 }
 
 /// Runs a reward network and the MDP on one sample.
@@ -107,7 +140,8 @@ pub fn predict(net: &Network, sample: &Sample, norm: &Normalisation, cfg: &Predi
             Some(metrics::sampled_metrics(std::slice::from_ref(&policy), future, cfg.samples, cfg.k, &mut rng)?),
         )
     };
-    Ok(Prediction { input, kinematics, reward, value, policy, start, svf, horizon, nll, sampled })
+    let moves = moves(&policy, future);
+    Ok(Prediction { input, kinematics, reward, value, policy, start, svf, horizon, nll, sampled, moves })
 }
 
 impl fmt::Display for Prediction {
@@ -122,6 +156,11 @@ impl fmt::Display for Prediction {
                 nll.value, nll.transitions, nll.zero_probability_steps
             )?;
             write!(f, "\nHausdorff {:.4} ± {:.4} over {} sampled paths", h.hausdorff_mean, h.hausdorff_std, h.samples)?;
+            write!(f, "\nmove  cell        π: {}   taken  −log π", ACTION_NAMES.map(|a| format!("{a:>6}")).join(" "))?;
+            for (t, m) in self.moves.iter().enumerate() {
+                let prob = m.prob.map(|p| format!("{p:6.3}")).join(" ");
+                write!(f, "\n{t:4}  ({:2}, {:2})       {prob}   {:>5}  {:6.3}", m.cell.0, m.cell.1, m.action, m.nll)?;
+            }
         }
         Ok(())
     }
@@ -154,6 +193,7 @@ pub fn predict_files(
         "horizon": p.horizon,
         "nll": p.nll,
         "sampled": p.sampled,
+        "moves": p.moves,
         "reward": g.rows_json(&p.reward),
         "value": g.rows_json(&p.value.value),
         "svf": g.rows_json(&p.svf),

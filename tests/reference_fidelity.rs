@@ -146,6 +146,23 @@ fn predict_prints_the_golden_nll() {
     for f in ["prediction.json", "reward.png", "value.png", "svf.png", "sample.png"] {
         assert!(out.join(f).is_file(), "{f}");
     }
+    // Move by move: one per transition of the future path, each a distribution over the four
+    // actions, whose −log π of the move taken add up to the NLL (a sum over the path's cells).
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("prediction.json")).unwrap()).unwrap();
+    let moves = json["moves"].as_array().unwrap();
+    assert_eq!(moves.len() as u64, json["nll"]["transitions"].as_u64().unwrap());
+    let mut sum = 0.0;
+    for m in moves {
+        let prob: Vec<f64> = m["prob"].as_array().unwrap().iter().map(|p| p.as_f64().unwrap()).collect();
+        assert!((prob.iter().sum::<f64>() - 1.0).abs() < 1e-9, "{m}");
+        let taken = ["right", "up", "left", "down"].iter().position(|a| m["action"] == *a).unwrap();
+        let nll = m["nll"].as_f64().unwrap();
+        assert!((nll + prob[taken].ln()).abs() < 1e-9, "{m}");
+        sum += nll;
+    }
+    let points = json["nll"]["points"].as_f64().unwrap();
+    assert!((sum / points - golden).abs() < 1e-6, "moves add up to {}, golden {golden}", sum / points);
+    assert_eq!(text.lines().filter(|l| l.trim_start().starts_with(char::is_numeric)).count(), moves.len(), "{text}");
     std::fs::remove_dir_all(&out).unwrap();
 }
 
