@@ -47,6 +47,10 @@ pub enum Command {
         /// Fill gaps in paths that are not 4-connected instead of refusing them.
         #[arg(long)]
         repair_paths: bool,
+        /// Predict from kinematics alone: the environment channels replaced by the authors'
+        /// flat open area (as `kinirl realism` and the transfer table do).
+        #[arg(long)]
+        kinematics_alone: bool,
     },
     /// Generate the synthetic off-road benchmark.
     Generate {

@@ -69,9 +69,10 @@ fn run(cli: Cli) -> Result<()> {
             let net = kinirl::nn::checkpoint::import_torch(&input, &output)?;
             outln!("wrote {} ({} tensors, {} parameters)", output.display(), net.names.len(), net.num_parameters());
         }
-        Command::Predict { sample, weights, mean_std, out, config, repair_paths } => {
+        Command::Predict { sample, weights, mean_std, out, config, repair_paths, kinematics_alone } => {
             let paths = if repair_paths { PathPolicy::Repair } else { PathPolicy::Error };
-            let cfg: PredictConfig = settings(config.as_deref())?;
+            let mut cfg: PredictConfig = settings(config.as_deref())?;
+            cfg.kinematics_alone |= kinematics_alone;
             let p = kinirl::predict::predict_files(&sample, &weights, &mean_std, &out, &cfg, paths)?;
             if !p.value.converged {
                 eprintln!(

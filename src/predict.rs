@@ -4,7 +4,7 @@
 //! where the policy wanted to go instead) and sampled Hausdorff distance; written as
 //! `prediction.json` and PNG panels.
 
-use crate::data::features::{input_channels, FeatureConfig, Kinematics, Normalisation};
+use crate::data::features::{input_channels, kinematics_only, FeatureConfig, Kinematics, Normalisation};
 use crate::data::sample::{PathPolicy, Sample};
 use crate::error::{Error, Result};
 use crate::irl;
@@ -36,6 +36,10 @@ pub struct PredictConfig {
     pub k: usize,
     /// Seed of the path sampler (default 0).
     pub seed: u64,
+    /// Replace the environment channels by the authors' flat open area
+    /// ([`crate::data::features::KINEMATICS_ONLY_ENV`]): the prediction from kinematics
+    /// alone, as `kinirl realism` and the transfer table score it (default false).
+    pub kinematics_alone: bool,
 }
 
 impl Default for PredictConfig {
@@ -52,6 +56,7 @@ impl Default for PredictConfig {
             samples: 1000,
             k: 20,
             seed: 0,
+            kinematics_alone: false,
         }
     }
 }
@@ -118,7 +123,10 @@ pub fn predict(net: &Network, sample: &Sample, norm: &Normalisation, cfg: &Predi
     if net.config.output_channels() != 1 {
         return Err(Error::invalid("predict", "needs a reward network (ours or env_only)"));
     }
-    let (input, kinematics) = input_channels(sample, norm, &cfg.features)?;
+    let (mut input, kinematics) = input_channels(sample, norm, &cfg.features)?;
+    if cfg.kinematics_alone {
+        kinematics_only(&mut input);
+    }
     let batch = input.clone().reshape(&[1, input.shape()[0], g.rows, g.cols])?;
     let (out, mut solved) = method::solve(net, Objective::MaxEntIrl, &batch, &cfg.value_iteration, cfg.beta)?;
     let reward = irl::reward_map(g, out.data());

@@ -115,12 +115,11 @@ fn authors_network_reproduces_the_golden_reward() {
     }
 }
 
-/// `kinirl predict` on the raw files prints the golden NLL.
-#[test]
-fn predict_prints_the_golden_nll() {
-    let Some(dir) = common::reference_dir("predict_prints_the_golden_nll") else { return };
+/// `kinirl predict` on the raw files (the authors' `demo_input.mat`, weights and normalisation,
+/// and `extra` arguments) into a fresh directory: its standard output and `prediction.json`.
+fn predict_demo(dir: &std::path::Path, extra: &[&str]) -> (String, serde_json::Value) {
     let ex = dir.join("upstream-example");
-    let out = std::env::temp_dir().join(format!("kinirl-predict-{}", std::process::id()));
+    let out = std::env::temp_dir().join(format!("kinirl-predict-{}-{}", std::process::id(), extra.len()));
     let run = std::process::Command::new(env!("CARGO_BIN_EXE_kinirl"))
         .args(["predict", "--sample"])
         .arg(ex.join("demo_input.mat"))
@@ -130,25 +129,38 @@ fn predict_prints_the_golden_nll() {
         .arg(ex.join("data_mean_std.mat"))
         .arg("--out")
         .arg(&out)
+        .args(extra)
         .output()
         .unwrap();
-    let text = String::from_utf8_lossy(&run.stdout).to_string();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
-    let golden = common::golden(&dir)["nll_future"].as_f64().unwrap();
-    let printed: f64 = text
-        .lines()
+    for f in ["prediction.json", "reward.png", "value.png", "svf.png", "sample.png"] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    let json = serde_json::from_slice(&std::fs::read(out.join("prediction.json")).unwrap()).unwrap();
+    std::fs::remove_dir_all(&out).unwrap();
+    (String::from_utf8_lossy(&run.stdout).to_string(), json)
+}
+
+/// The NLL `kinirl predict` printed.
+fn printed_nll(text: &str) -> f64 {
+    text.lines()
         .find_map(|l| l.strip_prefix("NLL "))
         .and_then(|l| l.split_whitespace().next())
         .unwrap()
         .parse()
-        .unwrap();
+        .unwrap()
+}
+
+/// `kinirl predict` on the raw files prints the golden NLL, and the future path move by move.
+#[test]
+fn predict_prints_the_golden_nll() {
+    let Some(dir) = common::reference_dir("predict_prints_the_golden_nll") else { return };
+    let (text, json) = predict_demo(&dir, &[]);
+    let golden = common::golden(&dir)["nll_future"].as_f64().unwrap();
+    let printed = printed_nll(&text);
     assert!((printed - golden).abs() < 1e-6, "printed {printed}, golden {golden}");
-    for f in ["prediction.json", "reward.png", "value.png", "svf.png", "sample.png"] {
-        assert!(out.join(f).is_file(), "{f}");
-    }
     // Move by move: one per transition of the future path, each a distribution over the four
     // actions, whose −log π of the move taken add up to the NLL (a sum over the path's cells).
-    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("prediction.json")).unwrap()).unwrap();
     let moves = json["moves"].as_array().unwrap();
     assert_eq!(moves.len() as u64, json["nll"]["transitions"].as_u64().unwrap());
     let mut sum = 0.0;
@@ -163,7 +175,22 @@ fn predict_prints_the_golden_nll() {
     let points = json["nll"]["points"].as_f64().unwrap();
     assert!((sum / points - golden).abs() < 1e-6, "moves add up to {}, golden {golden}", sum / points);
     assert_eq!(text.lines().filter(|l| l.trim_start().starts_with(char::is_numeric)).count(), moves.len(), "{text}");
-    std::fs::remove_dir_all(&out).unwrap();
+}
+
+/// `kinirl predict --kinematics-alone` scores the sample as the transfer table's "kinematics
+/// alone" row does (that row's value iteration stops at its looser evaluation tolerance).
+#[test]
+fn predict_from_kinematics_alone_agrees_with_the_transfer_reference() {
+    let Some(dir) = common::reference_dir("predict_from_kinematics_alone") else { return };
+    let (text, json) = predict_demo(&dir, &["--kinematics-alone"]);
+    assert_eq!(json["config"]["kinematics_alone"], true);
+    let cfg = kinirl::config::RunConfig::default();
+    let t = kinirl::transfer::authors_reference(&dir.join("upstream-example"), &cfg, 0).unwrap();
+    let demo = t.kinematics_only.iter().find(|s| s.sample == "demo_input").unwrap();
+    let printed = printed_nll(&text);
+    assert!((printed - demo.nll).abs() < 1e-3, "printed {printed}, transfer table {}", demo.nll);
+    let full = common::golden(&dir)["nll_future"].as_f64().unwrap();
+    assert!(printed - full > 0.03, "kinematics alone {printed} against every channel {full}");
 }
 
 /// Without the reference data a fidelity test says so loudly and passes outside CI, and fails
