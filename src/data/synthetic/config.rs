@@ -493,10 +493,11 @@ pub struct SensorConfig {
     /// it, while the trail's surface stays as smooth as the trail class's to its edge (the
     /// worn, grass-strewn margin of a track, or its shaded sides). With 0 the bright band
     /// includes the verge's grass beside the trail; with more, the smooth ground is wider than
-    /// the bright band, as on both real samples (their low-variance ground spans 8–13 m
-    /// across the path, their luminance's half-maximum width 6–7 m, and the path runs at half
-    /// the band's half width from its middle, our 96th percentile; `kinirl dataset-stats
-    /// --compare-real`). Default [0, 0] (off).
+    /// the bright band, as on both real samples (in `kinirl dataset-stats --compare-real`'s
+    /// profiles across the path their low variance reaches beyond their luminance band, and
+    /// the path runs at half the band's half width from its middle, our 96th percentile).
+    /// Default [0, 0] (off): it did not help the transfer check's narrow trail and lowered
+    /// the realism judge (README, Realism).
     pub verge_inside: Span,
 }
 
