@@ -167,7 +167,7 @@ fn predict_prints_the_golden_nll() {
     for m in moves {
         let prob: Vec<f64> = m["prob"].as_array().unwrap().iter().map(|p| p.as_f64().unwrap()).collect();
         assert!((prob.iter().sum::<f64>() - 1.0).abs() < 1e-9, "{m}");
-        let taken = ["right", "up", "left", "down"].iter().position(|a| m["action"] == *a).unwrap();
+        let taken = kinirl::mdp::ACTION_NAMES.iter().position(|a| m["action"] == *a).unwrap();
         let nll = m["nll"].as_f64().unwrap();
         assert!((nll + prob[taken].ln()).abs() < 1e-9, "{m}");
         sum += nll;

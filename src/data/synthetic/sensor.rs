@@ -27,9 +27,10 @@
 //!   fading into the shoulder's short grass), and on a worn track across a clearing it is
 //!   moved towards the trail's by the wear (as is the roughness median, geometrically; see
 //!   `crossings`). `G_σ` is a Gaussian of standard deviation σ drawn per scene
-//!   ([`SensorConfig::colour_blur_m`]): a cell's mean colour averages camera pixels whose footprint and registration error span
-//!   more than the cell, which is why the real maps are smooth (their colour autocorrelation
-//!   length is 6–10 cells; see `kinirl dataset-stats --compare-real`). `brightness` and
+//!   ([`SensorConfig::colour_blur_m`]): a cell's mean colour averages camera pixels whose
+//!   footprint and registration error span more than the cell, which is why the real maps are
+//!   smooth (their colour autocorrelation length is 6–10 cells; see `kinirl dataset-stats
+//!   --compare-real`). `brightness` and
 //!   `temperature` are drawn per scene (lighting and white balance of the day: red scaled by
 //!   `1 + t`, blue by `1 − t`), and `ε_rgb` is independent per-channel noise.
 //!
