@@ -13,10 +13,11 @@
 //!   surroundings, `|offset| ≥ 10`) and brightness; where the path runs across that band (at
 //!   each cross-section on it, the distance from the path to the middle of the cells above
 //!   the half-height, and that distance over the band's half width: drivers who keep to the
-//!   centre line score 0, who hold a line along its edge 1); from the height profile the
-//!   depth of the corridor; the variance at the path and 4–6 m beside it; the share of cells
-//!   more than [`AWAY_M`] from the path that are as bright as the path (other trails, worn
-//!   open ground) and how smooth they are;
+//!   centre line score 0, who hold a line along its edge 1; and whether the path runs below
+//!   the band's median height and on its darker cells, as in a worn line); from the height
+//!   profile the depth of the corridor; the variance at the path and 4–6 m beside it; the
+//!   share of cells more than [`AWAY_M`] from the path that are as bright as the path (other
+//!   trails, worn open ground) and how smooth they are;
 //! * **texture**: the autocorrelation of each channel along rows and columns, its e-folding
 //!   length, and the cell-scale residual (a cell minus the mean of its 3 × 3 neighbourhood);
 //! * **distribution**: the shares of smooth (variance < 0.1 m²) and clipped (≥ 4.9 m²)
@@ -321,22 +322,47 @@ fn band(section: &[f64], from: i64, half: f64) -> (i64, i64) {
 /// which is to the left of the direction of travel in a figure drawn with rows downwards);
 /// the medians over those cross-sections; the spread of the signed share along the path
 /// (75th − 25th percentile: how far the path swings across the band) and of the band's width
-/// (how ragged its edges are), in m. NaN when there are none.
-fn line_across_band(lum: &[f64], sections: &[CrossSection], rows: usize, cols: usize, half: f64) -> [f64; 5] {
+/// (how ragged its edges are), in m; and where the path lies within the band's own relief and
+/// shading: the median of the path's height minus the band's median height (negative: the
+/// path holds the band's low line, as wheel ruts would), and the median share of the band's
+/// cells brighter than the path's (0: it runs on the brightest part, 1: on the darkest). NaN
+/// when there are none.
+fn line_across_band(
+    height: &[f64],
+    lum: &[f64],
+    sections: &[CrossSection],
+    rows: usize,
+    cols: usize,
+    half: f64,
+) -> [f64; 7] {
     let (mut metres, mut share, mut signed, mut width) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut relief, mut darker) = (Vec::new(), Vec::new());
+    let mid = PROFILE_HALF_M as usize;
     for cs in sections {
         let s = section(lum, rows, cols, cs);
-        if s[PROFILE_HALF_M as usize] >= half {
+        if s[mid] >= half {
             let (lo, hi) = band(&s, 0, half);
             let off = (lo + hi) as f64 / 2.0;
             metres.push(off.abs());
             share.push(off.abs() / ((hi - lo + 1) as f64 / 2.0));
             signed.push(off / ((hi - lo + 1) as f64 / 2.0));
             width.push((hi - lo + 1) as f64);
+            let cells = (lo + PROFILE_HALF_M) as usize..=(hi + PROFILE_HALF_M) as usize;
+            let h = section(height, rows, cols, cs);
+            relief.push(h[mid] - quantile(&h[cells.clone()], 0.5));
+            darker.push(s[cells.clone()].iter().filter(|&&v| v > s[mid]).count() as f64 / cells.count() as f64);
         }
     }
     let spread = |v: &[f64]| quantile(v, 0.75) - quantile(v, 0.25);
-    [quantile(&metres, 0.5), quantile(&share, 0.5), quantile(&signed, 0.5), spread(&signed), spread(&width)]
+    [
+        quantile(&metres, 0.5),
+        quantile(&share, 0.5),
+        quantile(&signed, 0.5),
+        spread(&signed),
+        spread(&width),
+        quantile(&relief, 0.5),
+        quantile(&darker, 0.5),
+    ]
 }
 
 /// Normalised autocorrelation of a plane along rows and columns at lags `0 ..= MAX_LAG`.
@@ -475,13 +501,18 @@ fn measure(s: &Sample) -> Measured {
     let width = if peak > lum_base { (hi - lo + 1) as f64 } else { 0.0 };
     push("across the path", "trail width (luminance FWHM), m".into(), width);
     push("across the path", "trail brightness above surroundings (luminance)".into(), peak - lum_base);
-    let [line_m, line_share, line_side, line_swing, band_spread] =
-        if peak > lum_base { line_across_band(&planes[lum], &sections, rows, cols, half) } else { [f64::NAN; 5] };
+    let [line_m, line_share, line_side, line_swing, band_spread, relief, darker] = if peak > lum_base {
+        line_across_band(&planes[0], &planes[lum], &sections, rows, cols, half)
+    } else {
+        [f64::NAN; 7]
+    };
     push("across the path", "path's distance from the band's middle (median), m".into(), line_m);
     push("across the path", "that distance as a share of the band's half width".into(), line_share);
     push("across the path", "the band's middle, signed share (+: left of travel as drawn)".into(), line_side);
     push("across the path", "its spread along the path (75th − 25th percentile)".into(), line_swing);
     push("across the path", "the band's width, spread along the path, m".into(), band_spread);
+    push("across the path", "path's height minus the band's median height, m".into(), relief);
+    push("across the path", "share of the band's cells brighter than the path".into(), darker);
     push("across the path", "height corridor depth (surroundings − path), m".into(), baseline(0) - at(0, 0));
     push("across the path", "variance at the path, m²".into(), at(1, 0));
     push(
@@ -849,6 +880,32 @@ mod tests {
         assert!((value(&other, "the band's middle, signed") + 2.0 / 4.5).abs() < 1e-12);
         assert_eq!(value(&side, "its spread along the path"), 0.0);
         assert_eq!(value(&side, "the band's width, spread"), 0.0);
+        // A flat, evenly bright band: the path is neither below it nor darker than any of it.
+        assert_eq!(
+            (value(&side, "path's height minus"), value(&side, "share of the band's cells brighter")),
+            (0.0, 0.0)
+        );
+    }
+
+    #[test]
+    fn a_path_in_a_worn_line_is_below_and_darker_than_its_band() {
+        // The path's row 42 of the 9-cell band (rows 36–44) worn 0.2 m lower and darker (180
+        // against 200: still above the band's half height of 150).
+        let mut s = trail_sample_on(9, 42);
+        let n = 80;
+        let mut feat = s.feat.data().to_vec();
+        for j in 0..n {
+            let k = 42 * n + j;
+            feat[k] -= 0.2;
+            for c in 2..5 {
+                feat[c * n * n + k] = 180.0;
+            }
+        }
+        s.feat = Tensor::from_vec(&[5, n, n], feat).unwrap();
+        let m = measure(&s);
+        assert!((value(&m, "path's height minus") + 0.2).abs() < 1e-4, "{}", value(&m, "path's height minus"));
+        assert!((value(&m, "share of the band's cells brighter") - 8.0 / 9.0).abs() < 1e-12);
+        assert_eq!(value(&m, "trail width"), 9.0);
     }
 
     #[test]

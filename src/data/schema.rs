@@ -249,6 +249,14 @@ pub struct SceneInfo {
     /// written before the option existed.
     #[serde(default)]
     pub verge_inside: f64,
+    /// Depth of the trails' worn lines, m (`sensor.worn_line_depth_m`); 0 in manifests
+    /// written before the option existed.
+    #[serde(default)]
+    pub worn_line_depth_m: f64,
+    /// Darkening of the trails' worn lines (`sensor.worn_line_shade`); 0 in manifests
+    /// written before the option existed.
+    #[serde(default)]
+    pub worn_line_shade: f64,
     /// Routes driven.
     pub routes: usize,
     /// Routes truncated because they entered an obstacle or left the scene.

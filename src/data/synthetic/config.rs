@@ -499,6 +499,15 @@ pub struct SensorConfig {
     /// Default [0, 0] (off): it did not help the transfer check's narrow trail and lowered
     /// the realism judge (README, Realism).
     pub verge_inside: Span,
+    /// Per-scene depth of every trail's worn line below the ground beside it, m, drawn
+    /// uniformly (the lowering of the max height at the line's centre; see `worn_lines`).
+    /// Default [0, 0] (off).
+    pub worn_line_depth_m: Span,
+    /// Per-scene darkening of every trail's worn line (every colour channel, at its centre),
+    /// drawn uniformly. Default [0, 0] (off).
+    pub worn_line_shade: Span,
+    /// Width of a worn line (one vehicle's track), m. Default 2.
+    pub worn_line_width_m: f64,
 }
 
 impl Default for SensorConfig {
@@ -524,6 +533,9 @@ impl Default for SensorConfig {
             canopy_shade: [0.0, 0.0],
             canopy_radius_m: 2.0,
             verge_inside: [0.0, 0.0],
+            worn_line_depth_m: [0.0, 0.0],
+            worn_line_shade: [0.0, 0.0],
+            worn_line_width_m: 2.0,
         }
     }
 }
@@ -621,6 +633,10 @@ pub struct DrivingConfig {
     /// Half the vehicle's width, m: the line keeps the vehicle's centre this far inside the
     /// trail's edge, so a narrow trail is driven down its middle. Default 1.
     pub lane_margin_m: f64,
+    /// Share of routes, drawn per route, whose driver holds each trail's worn line (drawn per
+    /// trail from [`DrivingConfig::lane_line`]; see `worn_lines`) instead of a line of their
+    /// own, as drivers keep to the wheel tracks of those before them. Default 0.
+    pub worn_line_follow: f64,
     /// A driver considers leaving the trail once the route is this deep inside a clearing, m.
     /// Default 4.
     pub clearing_entry_depth_m: f64,
@@ -660,6 +676,7 @@ impl Default for DrivingConfig {
             lane_wander_wavelength_m: 30.0,
             lane_line: [-0.6, 0.6],
             lane_margin_m: 1.0,
+            worn_line_follow: 0.0,
             clearing_entry_depth_m: 4.0,
             arc_max_curvature: 0.06,
             arc_clearance_m: 2.0,
@@ -1054,12 +1071,17 @@ impl GeneratorConfig {
                 && span_ok(e.canopy_shade, 0.0, 1.0)
                 && e.canopy_radius_m > 0.0
                 && e.canopy_radius_m <= 10.0
-                && span_ok(e.verge_inside, 0.0, 1.0),
+                && span_ok(e.verge_inside, 0.0, 1.0)
+                && span_ok(e.worn_line_depth_m, 0.0, 1.0)
+                && span_ok(e.worn_line_shade, 0.0, 1.0)
+                && e.worn_line_width_m > 0.0
+                && e.worn_line_width_m <= 10.0,
             "sensor",
             "noise levels ≥ 0, clip > 0, brightness and vegetation_brightness in [0, 4], \
              colour_blur_m and verge_m in [0, 10] m (verge > 0), variance_coherence in [0, 1], \
              trail_roughness in [0.001, 1000], trail_brightness in [0.05, 4], trail_dirt, \
-             canopy_shade and verge_inside in [0, 1], canopy_radius_m in (0, 10] m",
+             canopy_shade, verge_inside, worn_line_shade and worn_line_depth_m (m) in [0, 1], \
+             canopy_radius_m and worn_line_width_m in (0, 10] m",
         )?;
         check(
             e.verge_m[1] <= self.cover.shoulder_m + 1.0,
@@ -1103,10 +1125,11 @@ impl GeneratorConfig {
                 && d.arc_clearance_m >= 0.0
                 && d.arc_max_length_m > 0.0
                 && span_ok(d.lane_line, -1.0, 1.0)
-                && d.lane_margin_m >= 0.0,
+                && d.lane_margin_m >= 0.0
+                && (0.0..=1.0).contains(&d.worn_line_follow),
             "driving",
             "positive lengths and times, plan_horizon_m > junction_probe_m, \
-             decision_distance_m ≤ plan_horizon_m, lane_line within [−1, 1], \
+             decision_distance_m ≤ plan_horizon_m, lane_line within [−1, 1], worn_line_follow in [0, 1], \
              min_branch_length_m > junction_probe_m, comfort_brake ≤ vehicle.max_brake, \
              max_turn_deg > turn_threshold_deg, junction_turn_speed_mps positive",
         )?;

@@ -122,10 +122,12 @@ pub struct CoverMap {
     /// Per cell, how worn the ground is by earlier crossings of a clearing (0–1; see
     /// `crossings`).
     pub wear: Vec<f64>,
+    /// Per cell, how much of a trail's worn line covers it (0–1; see `worn_lines`).
+    pub worn_line: Vec<f64>,
 }
 
 /// Distance from `p` to segment `a b`.
-fn segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+pub(super) fn segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     let ab = [b[0] - a[0], b[1] - a[1]];
     let ap = [p[0] - a[0], p[1] - a[1]];
     let len2 = ab[0] * ab[0] + ab[1] * ab[1];
@@ -356,7 +358,16 @@ impl CoverMap {
                 }
             }
         }
-        CoverMap { side, class, height, clearings, clearing_of, trail_edge_m, wear: vec![0.0; n] }
+        CoverMap {
+            side,
+            class,
+            height,
+            clearings,
+            clearing_of,
+            trail_edge_m,
+            wear: vec![0.0; n],
+            worn_line: vec![0.0; n],
+        }
     }
 
     /// The cost map: each class's configured cost, on worn tracks moved towards the trail's

@@ -68,6 +68,7 @@ use super::crossings::{bearing, Track};
 use super::noise::Noise1;
 use super::trails::{TrailNetwork, STEP_M};
 use super::vehicle::{Bicycle, State};
+use super::worn_lines;
 use super::wrap_angle;
 use crate::rng::ChaCha8Rng;
 use rand::RngExt;
@@ -162,6 +163,8 @@ pub struct Ground<'a> {
     pub net: &'a TrailNetwork,
     /// The tracks across clearings.
     pub tracks: &'a [Track],
+    /// Each trail's worn line (see `worn_lines`).
+    pub lines: &'a [f64],
 }
 
 /// Where the path is being extended.
@@ -226,6 +229,9 @@ pub struct Driver {
     /// The line held across the trail, as a share of the room beside the vehicle (positive:
     /// left of the centre line in the direction of travel; see [`DrivingConfig::lane_line`]).
     pub line: f64,
+    /// Whether the driver holds each trail's worn line instead
+    /// ([`DrivingConfig::worn_line_follow`]).
+    pub follows_worn_line: bool,
 }
 
 /// The route being built and driven.
@@ -234,6 +240,7 @@ struct Planner<'a> {
     config: &'a DrivingConfig,
     profile: &'a DriverProfile,
     line: f64,
+    follows_worn_line: bool,
     bicycle: &'a Bicycle,
     cruise: f64,
     /// Half-window of the corner-cutting average, points.
@@ -263,14 +270,13 @@ impl Planner<'_> {
     }
 
     /// The trail point `index` moved onto the driver's line, with its lateral wander.
+    /// A driver who follows the worn line holds the trail's (`worn_lines`), which lies on the
+    /// same side of the trail for either direction of travel.
     fn trail_point(&self, trail: usize, index: usize, dir: i64) -> [f64; 2] {
-        let t = &self.ground.net.trails[trail];
-        let h = self.ground.net.heading_at(trail, index, dir);
-        let half = 0.5 * t.widths[index];
+        let half = 0.5 * self.ground.net.trails[trail].widths[index];
         let wander = self.profile.lane_wander * self.wander.at(self.raw.len() as f64 * STEP_M) * half;
-        let offset = self.line * (half - self.config.lane_margin_m).max(0.0) + wander;
-        let p = t.points[index];
-        [p[0] - offset * h.sin(), p[1] + offset * h.cos()]
+        let line = if self.follows_worn_line { self.ground.lines[trail] * dir as f64 } else { self.line };
+        worn_lines::across(self.ground.net, trail, index, dir, line, self.config.lane_margin_m, wander)
     }
 
     /// Evaluates the branches at `junction`, reached along `(trail, index, dir)` at speed `v`
@@ -510,6 +516,7 @@ pub fn drive(
         config,
         profile: p,
         line: driver.line,
+        follows_worn_line: driver.follows_worn_line,
         bicycle,
         cruise,
         cut: (p.corner_cutting_m / STEP_M).round() as usize,
@@ -688,6 +695,7 @@ mod tests {
             clearing_of,
             trail_edge_m: vec![10.0; SIDE * SIDE],
             wear: vec![0.0; SIDE * SIDE],
+            worn_line: vec![0.0; SIDE * SIDE],
         };
         (net, cover)
     }
@@ -715,11 +723,11 @@ mod tests {
         let (net, cover) = t_junction(clearing);
         let blocked = vec![false; SIDE * SIDE];
         let tracks = crossings::tracks(&mut stream(1, "test-tracks", 0), &net, &cover, &blocked, &c.driving, &c.cover);
-        let ground = Ground { net: &net, tracks: &tracks };
+        let ground = Ground { net: &net, tracks: &tracks, lines: &[] };
         let bicycle = Bicycle::new(&c.vehicle);
         let start = Start { trail: 0, index, dir: 1 };
         let profiles = [p.clone()];
-        let driver = Driver { profile: 0, line };
+        let driver = Driver { profile: 0, line, follows_worn_line: false };
         (0..n)
             .map(|k| {
                 drive(&mut stream(1, "test-route", k as u64), &ground, &bicycle, &c.driving, &profiles, driver, start)

@@ -58,6 +58,7 @@ pub mod stats;
 pub mod terrain;
 pub mod trails;
 pub mod vehicle;
+pub mod worn_lines;
 
 pub use config::GeneratorConfig;
 pub use dataset::generate;

@@ -33,6 +33,7 @@ use super::sensor::{FeatureMap, TrailSurface};
 use super::terrain::Terrain;
 use super::trails::{TrailNetwork, STEP_M};
 use super::vehicle::Bicycle;
+use super::worn_lines;
 use super::{draw, draw_log, wrap_angle};
 use crate::data::schema::{JunctionLabel, SceneInfo, Situation, TrajectoryType};
 use crate::error::{Error, Result};
@@ -88,6 +89,8 @@ pub struct World {
     pub cost: Vec<f64>,
     /// The tracks across clearings.
     pub tracks: Vec<crossings::Track>,
+    /// Each trail's worn line (see `worn_lines`).
+    pub lines: Vec<f64>,
 }
 
 /// A scene with its routes and samples.
@@ -126,6 +129,8 @@ impl World {
             &config.cover,
         );
         cover.wear_down(crossings::wear(&cover, &tracks, &config.cover));
+        let lines = worn_lines::lines(&mut stream(seed, "worn-lines", s), &net, &config.driving);
+        cover.worn_line = worn_lines::profile(&cover, &net, &lines, &config.driving, &config.sensor);
         // The trail surface has its own stream, so that drawing it moved no other draw.
         let mut rng = stream(seed, "surface", s);
         let roughness = draw_log(&mut rng, config.sensor.trail_roughness);
@@ -138,6 +143,8 @@ impl World {
             dirt,
             shade,
             verge_inside: draw(&mut rng, config.sensor.verge_inside),
+            worn_line_depth: draw(&mut rng, config.sensor.worn_line_depth_m),
+            worn_line_shade: draw(&mut rng, config.sensor.worn_line_shade),
         };
         let features = FeatureMap::measure(
             &mut stream(seed, "sensor", s),
@@ -148,7 +155,7 @@ impl World {
             surface,
         );
         let cost = cover.cost(&config.classes);
-        World { side, terrain, net, cover, features, cost, tracks }
+        World { side, terrain, net, cover, features, cost, tracks, lines }
     }
 
     /// Whether a scene cell is inside the scene and not an obstacle.
@@ -223,7 +230,7 @@ pub fn run(config: &GeneratorConfig, seed: u64, scene: usize) -> Result<SceneRun
     let world = World::generate(config, seed, scene);
     let quota = config.scene_quota(scene);
     let bicycle = Bicycle::new(&config.vehicle);
-    let ground = Ground { net: &world.net, tracks: &world.tracks };
+    let ground = Ground { net: &world.net, tracks: &world.tracks, lines: &world.lines };
     let m = &config.sampling;
     let g = config.grid;
     let half = (g / 2) as i64;
@@ -242,8 +249,10 @@ pub fn run(config: &GeneratorConfig, seed: u64, scene: usize) -> Result<SceneRun
             break;
         };
         // The line has its own stream: drawing it leaves every other draw of the route as it was.
-        let line = draw(&mut stream(seed, "line", id), config.driving.lane_line);
-        let driver = driver::Driver { profile, line };
+        let mut line_rng = stream(seed, "line", id);
+        let line = draw(&mut line_rng, config.driving.lane_line);
+        let follows_worn_line = line_rng.random_bool(config.driving.worn_line_follow);
+        let driver = driver::Driver { profile, line, follows_worn_line };
         let route = driver::drive(&mut rng, &ground, &bicycle, &config.driving, &config.drivers, driver, start);
         let times: Vec<f64> = route.ticks.iter().map(|t| t.t).collect();
         let points: Vec<[f64; 2]> = route.ticks.iter().map(|t| [t.state.x, t.state.y]).collect();
@@ -313,6 +322,8 @@ pub fn run(config: &GeneratorConfig, seed: u64, scene: usize) -> Result<SceneRun
         trail_dirt: world.features.surface.dirt,
         canopy_shade: world.features.surface.shade,
         verge_inside: world.features.surface.verge_inside,
+        worn_line_depth_m: world.features.surface.worn_line_depth,
+        worn_line_shade: world.features.surface.worn_line_shade,
         routes: routes.len(),
         truncated_routes: truncated,
         samples: samples.len(),
@@ -477,5 +488,37 @@ mod tests {
         assert!(arc > 100 && share > 0.9, "{share}");
         assert!(median > 0.7, "{median}");
         assert!(area < 0.5, "{area}");
+    }
+
+    /// Drivers who follow the worn line (`driving.worn_line_follow`) drive on it: the worn
+    /// line's profile under the vehicle on trails is higher than under drivers who hold lines of
+    /// their own, and the line itself is the world's, the same whoever drives.
+    #[test]
+    fn followers_drive_in_the_worn_line() {
+        let mean_under = |follow: f64| {
+            let mut config = GeneratorConfig::default();
+            config.driving.worn_line_follow = follow;
+            let (mut sum, mut n) = (0.0, 0usize);
+            let mut profiles = Vec::new();
+            for seed in 0..3 {
+                let run = run(&config, seed, 0).unwrap();
+                let (side, cover) = (run.world.side, &run.world.cover);
+                for r in &run.routes {
+                    for t in r.ticks.iter().filter(|t| r.path[t.progress].mode == Mode::Trail) {
+                        let (x, y) = (t.state.x as usize, t.state.y as usize);
+                        if cover.class[x * side + y] == Cover::Trail {
+                            sum += cover.worn_line[x * side + y];
+                            n += 1;
+                        }
+                    }
+                }
+                profiles.push(cover.worn_line.clone());
+            }
+            (sum / n as f64, profiles)
+        };
+        let ((own, own_lines), (follow, follow_lines)) = (mean_under(0.0), mean_under(1.0));
+        eprintln!("worn line under the vehicle on trails: own lines {own:.3}, followers {follow:.3}");
+        assert_eq!(own_lines, follow_lines);
+        assert!(follow > 0.5 && follow > own + 0.2, "followers {follow}, own lines {own}");
     }
 }

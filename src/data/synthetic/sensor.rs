@@ -3,8 +3,9 @@
 //! For a cell with ground elevation `z`, cover of class `c` standing `h` high, and terrain
 //! slope `g`:
 //!
-//! * **max height** = `z + h + ε_h`, `ε_h ~ N(0, height_noise_m²)`: absolute elevation in
-//!   metres like the real files;
+//! * **max height** = `z + h − δ·w + ε_h`, `ε_h ~ N(0, height_noise_m²)`: absolute elevation
+//!   in metres like the real files (`w` the share of a trail's worn line covering the cell, `δ`
+//!   the scene's [`SensorConfig::worn_line_depth_m`]; see `worn_lines`);
 //! * **height variance** = `V_c + g²/12 + variance_floor`, clipped at `variance_clip` (5, as in
 //!   the real data). `V_c` is log-normal with the class's median and log-sd (the roughness of
 //!   the cover: a trail's points lie within centimetres, a tree's spread over metres; the
@@ -21,7 +22,8 @@
 //!   per-scene factor (season, vigour), by a spatially coherent `tint` (soil moisture) and by
 //!   a per-cell `luminance` texture, and on the ground (not on the tall cover itself)
 //!   darkened by the scene's [`SensorConfig::canopy_shade`] times the share of tall cover
-//!   around it (the shade of a trail through woodland); within [`SensorConfig::verge_m`] of a
+//!   around it (the shade of a trail through woodland) and on a worn line by the scene's
+//!   [`SensorConfig::worn_line_shade`] times `w`; within [`SensorConfig::verge_m`] of a
 //!   trail's edge it fades from the trail's colour into the neighbouring class's (the worn
 //!   verge; a per-scene share [`SensorConfig::verge_inside`] of it on the trail's surface,
 //!   fading into the shoulder's short grass), and on a worn track across a clearing it is
@@ -102,12 +104,24 @@ pub struct TrailSurface {
     pub shade: f64,
     /// Share of the verge inside the trail's edge ([`SensorConfig::verge_inside`]).
     pub verge_inside: f64,
+    /// Depth of the worn lines, m ([`SensorConfig::worn_line_depth_m`]).
+    pub worn_line_depth: f64,
+    /// Darkening of the worn lines ([`SensorConfig::worn_line_shade`]).
+    pub worn_line_shade: f64,
 }
 
 impl Default for TrailSurface {
     /// The trail class's own surface: no factor, no dirt, no shade, the verge outside.
     fn default() -> Self {
-        TrailSurface { roughness: 1.0, brightness: 1.0, dirt: 0.0, shade: 0.0, verge_inside: 0.0 }
+        TrailSurface {
+            roughness: 1.0,
+            brightness: 1.0,
+            dirt: 0.0,
+            shade: 0.0,
+            verge_inside: 0.0,
+            worn_line_depth: 0.0,
+            worn_line_shade: 0.0,
+        }
     }
 }
 
@@ -156,7 +170,9 @@ impl FeatureMap {
             let class = cover.class[k];
             let p = class.params(classes);
             let mut normal = || -> f64 { rng.sample(StandardNormal) };
-            let height = terrain.elevation[k] + cover.height[k] + config.height_noise_m * normal();
+            // A worn line lies below the ground beside it (`worn_lines`).
+            let height = terrain.elevation[k] + cover.height[k] - surface.worn_line_depth * cover.worn_line[k]
+                + config.height_noise_m * normal();
             let log_noise = rho * coherent + (1.0 - rho * rho).sqrt() * normal();
             // Worn ground (see `crossings`) is as much smoother as it is worn.
             let wear = cover.wear[k];
@@ -169,6 +185,7 @@ impl FeatureMap {
                 * (1.0 + config.luminance_noise * normal());
             // Ground in the shade of tall cover (the cover's own colour is its lit canopy's).
             let shade = if class.is_obstacle() { shade } else { shade * (1.0 - surface.shade * canopy[k]) };
+            let shade = shade * (1.0 - surface.worn_line_shade * cover.worn_line[k]);
             // The colour the verge fades into: on a trail the shoulder's short grass (the
             // trail's own colour lies at the verge's inner end), the class's elsewhere (scaled
             // by the scene's vegetation on living cover).
@@ -419,6 +436,37 @@ mod tests {
         };
         let (edge, middle) = (ratio(0.0..1.0), ratio(2.5..10.0));
         assert!(edge < 0.93 && middle > 0.95 && edge < middle - 0.05, "edge {edge}, middle {middle}");
+    }
+
+    #[test]
+    fn a_worn_line_lowers_the_max_height_and_darkens_the_colour_along_it() {
+        let (side, seed) = (120, 4);
+        let (c, terrain, mut cover) = scene(seed, side, 0.4);
+        let net = TrailNetwork::generate(&mut stream(seed, "trails", 0), side as f64, 0.4, &c.trails);
+        let lines = super::super::worn_lines::lines(&mut stream(seed, "worn-lines", 0), &net, &c.driving);
+        cover.worn_line = super::super::worn_lines::profile(&cover, &net, &lines, &c.driving, &c.sensor);
+        let measure = |worn_line_depth, worn_line_shade| {
+            let surface = TrailSurface { worn_line_depth, worn_line_shade, ..Default::default() };
+            FeatureMap::measure(&mut stream(seed, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
+        };
+        let (plain, worn) = (measure(0.0, 0.0), measure(0.2, 0.3));
+        assert_eq!(plain.channels[1], worn.channels[1], "the variance does not depend on the worn line");
+        for k in 0..side * side {
+            let drop = f64::from(plain.channels[0][k] - worn.channels[0][k]);
+            assert!(
+                (drop - 0.2 * cover.worn_line[k]).abs() < 1e-4,
+                "cell {k}: {drop} lower, line {}",
+                cover.worn_line[k]
+            );
+        }
+        let ratio = |pick: &dyn Fn(usize) -> bool| {
+            let ks: Vec<usize> = (0..side * side).filter(|&k| cover.class[k] == Cover::Trail && pick(k)).collect();
+            assert!(ks.len() > 30, "{} trail cells", ks.len());
+            ks.iter().map(|&k| f64::from(worn.channels[3][k] / plain.channels[3][k])).sum::<f64>() / ks.len() as f64
+        };
+        // 1 − 0.3 at the line's centre before the colour blur, which mixes in the ground beside.
+        let (on, off) = (ratio(&|k| cover.worn_line[k] > 0.9), ratio(&|k| cover.worn_line[k] == 0.0));
+        assert!(on < 0.9 && on < off - 0.05, "on the line {on}, elsewhere on the trail {off}");
     }
 
     #[test]
