@@ -17,7 +17,8 @@
 //!   the band's median height and on its darker cells, as in a worn line); from the height
 //!   profile the depth of the corridor; the variance at the path and 4–6 m beside it; the
 //!   share of cells more than [`AWAY_M`] from the path that are as bright as the path (other
-//!   trails, worn open ground) and how smooth they are;
+//!   trails, worn open ground) and how smooth they are; how close the path passes to tall
+//!   cover (cells [`TALL_M`] above the local ground, below);
 //! * **texture**: the autocorrelation of each channel along rows and columns, its e-folding
 //!   length, and the cell-scale residual (a cell minus the mean of its 3 × 3 neighbourhood);
 //! * **distribution**: the shares of smooth (variance < 0.1 m²) and clipped (≥ 4.9 m²)
@@ -418,6 +419,8 @@ fn residual_sd(p: &[f64], rows: usize, cols: usize) -> f64 {
     sd(&r)
 }
 
+/// Cells standing at least this high above the local ground are tall cover (bushes, trees), m.
+pub const TALL_M: f64 = 1.5;
 /// Half-side of the window whose lowest cells give the local ground, cells.
 const GROUND_WINDOW: usize = 7;
 
@@ -554,6 +557,26 @@ fn measure(s: &Sample) -> Measured {
     for (q, label) in [(0.5, "median"), (0.75, "75th percentile"), (0.9, "90th percentile")] {
         push("distribution", format!("height above the local ground, {label}, m"), quantile(&above, q));
     }
+    // How close the path passes to tall cover: per path cell, the distance to the nearest cell
+    // standing TALL_M above the local ground (NaN-free: the crop's edge bounds it).
+    let tall: Vec<(i64, i64)> =
+        (0..rows * cols).filter(|&k| above[k] >= TALL_M).map(|k| ((k / cols) as i64, (k % cols) as i64)).collect();
+    let to_tall: Vec<f64> = path
+        .iter()
+        .map(|c| {
+            tall.iter().map(|t| ((t.0 - c.0).pow(2) + (t.1 - c.1).pow(2)) as f64).fold(f64::INFINITY, f64::min).sqrt()
+        })
+        .collect();
+    push(
+        "across the path",
+        format!("distance from the path to tall cover (≥ {TALL_M} m above the ground), median, m"),
+        quantile(&to_tall, 0.5),
+    );
+    push(
+        "across the path",
+        "share of the path within 3 m of tall cover".into(),
+        to_tall.iter().filter(|&&d| d <= 3.0).count() as f64 / to_tall.len().max(1) as f64,
+    );
     push("distribution", "luminance 10th percentile".into(), quantile(&planes[lum], 0.1));
     push("distribution", "luminance 90th percentile".into(), quantile(&planes[lum], 0.9));
     let green: Vec<f64> = (0..rows * cols).map(|k| planes[3][k] - 0.5 * (planes[2][k] + planes[4][k])).collect();
@@ -856,6 +879,10 @@ mod tests {
         // below; elsewhere every window's ground is the cell's own level.
         assert_eq!(value(&m, "height above the local ground, median"), 0.0);
         assert!((value(&m, "height above the local ground, 90th") - 4.0).abs() < 1e-9);
+        // The ground beside the trail stands 4 m above the trail's (the local ground) from
+        // 3 rows off the path, as far as the trail's cells reach into a 15 × 15 window.
+        assert_eq!(value(&m, "distance from the path to tall cover"), 3.0);
+        assert_eq!(value(&m, "share of the path within 3 m of tall cover"), 1.0);
         assert!((value(&m, "variance at the path") - 0.02).abs() < 1e-6);
         assert!(value(&m, "red contrast") > 2.0);
         assert!(value(&m, "variance contrast") < -2.0);

@@ -1242,6 +1242,16 @@ mod tests {
         assert!(e.contains("drivers[0]") && e.contains("lane_line"), "{e}");
         c.driving.lane_line = [0.3, 0.2];
         assert!(c.validate().unwrap_err().to_string().contains("driving"));
+        // The worn lines' options: a share above 1, a depth below 0, a zero width.
+        let mut c = GeneratorConfig::default();
+        c.driving.worn_line_follow = 1.5;
+        assert!(c.validate().unwrap_err().to_string().contains("worn_line_follow"));
+        let mut c = GeneratorConfig::default();
+        c.sensor.worn_line_depth_m = [-0.1, 0.2];
+        assert!(c.validate().unwrap_err().to_string().contains("worn_line_depth_m"));
+        c.sensor.worn_line_depth_m = [0.0, 0.2];
+        c.sensor.worn_line_width_m = 0.0;
+        assert!(c.validate().unwrap_err().to_string().contains("worn_line_width_m"));
     }
 
     #[test]

@@ -16,6 +16,7 @@
 //! | [`trails`] | curved trails with T and X junctions and forks, in dominant orientations |
 //! | [`cover`] | clearings, woodland, grass, trees, bushes, rocks; the cost map |
 //! | [`crossings`] | clearing exits, the arcs to them, and the worn tracks along those arcs |
+//! | [`worn_lines`] | the line earlier traffic wore along each trail (off by default) |
 //! | [`sensor`] | the five point-cloud channels, with lighting and noise |
 //! | [`vehicle`] | the kinematic bicycle model with speed-dependent limits |
 //! | [`driver`] | route choice, pure pursuit, speed planning, clearing arcs |
