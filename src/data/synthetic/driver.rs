@@ -5,9 +5,10 @@
 //! vehicle as it drives: along the driver's *line* across the trail (the route's
 //! [`Driver::line`] × the room beside the vehicle, half the local width less
 //! [`DrivingConfig::lane_margin_m`], from the centre line, on the same side of it in the
-//! direction of travel; see [`DrivingConfig::lane_line`]) with a slow lateral *wander* of
-//! [`DriverProfile::lane_wander`] × half the width about it, through junctions onto the chosen
-//! branch, and possibly off the trail onto an arc. The tracker follows the path smoothed by a
+//! direction of travel; see [`DrivingConfig::lane_line`], or the trail's worn line for a
+//! share [`DrivingConfig::worn_line_follow`] of routes; see `worn_lines`) with a slow lateral
+//! *wander* of [`DriverProfile::lane_wander`] × half the width about it, through junctions onto
+//! the chosen branch, and possibly off the trail onto an arc. The tracker follows the path smoothed by a
 //! moving average of half-width [`DriverProfile::corner_cutting_m`], which rounds corners and
 //! junction turns inwards (corner cutting); the shoulders and junction surroundings are
 //! obstacle-free (see `cover`).
