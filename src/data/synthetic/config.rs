@@ -501,7 +501,9 @@ pub struct SensorConfig {
     pub verge_inside: Span,
     /// Per-scene depth of every trail's worn line below the ground beside it, m, drawn
     /// uniformly (the lowering of the max height at the line's centre; see `worn_lines`).
-    /// Default [0, 0] (off).
+    /// Default [0, 0] (off): with [0, 0.2], `worn_line_shade` [0, 0.3] and
+    /// `driving.worn_line_follow` 0.8 the transfer check's narrow trail was better on seed 0's
+    /// benchmark and worse on seed 33's and seed 7's (README, Realism).
     pub worn_line_depth_m: Span,
     /// Per-scene darkening of every trail's worn line (every colour channel, at its centre),
     /// drawn uniformly. Default [0, 0] (off).
