@@ -135,6 +135,32 @@ pub(super) fn segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     (ap[0] - t * ab[0]).hypot(ap[1] - t * ab[1])
 }
 
+/// Raises every cell `k` that `keep` accepts and whose centre lies within `half` of a shape to
+/// `peak · (1 − (d / half)²)`, `d` the distance `dist` gives from the cell's centre to the shape;
+/// the shape lies inside the box `lo`–`hi`, so only the cells within `half` of it are visited.
+/// The worn tracks across clearings (`crossings`) and the trails' worn lines (`worn_lines`)
+/// are laid by it.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn raise_near(
+    out: &mut [f64],
+    side: usize,
+    [lo, hi]: [[f64; 2]; 2],
+    half: f64,
+    peak: f64,
+    dist: impl Fn([f64; 2]) -> f64,
+    keep: impl Fn(usize) -> bool,
+) {
+    let clamp = |v: f64| (v.floor().max(0.0) as usize).min(side - 1);
+    for i in clamp(lo[0] - half)..=clamp(hi[0] + half) {
+        for j in clamp(lo[1] - half)..=clamp(hi[1] + half) {
+            let (k, d) = (i * side + j, dist([i as f64 + 0.5, j as f64 + 0.5]));
+            if d < half && keep(k) {
+                out[k] = f64::max(out[k], peak * (1.0 - (d / half).powi(2)));
+            }
+        }
+    }
+}
+
 /// The value below which `fraction` of `values` lie.
 fn quantile(values: &mut [f64], fraction: f64) -> f64 {
     if values.is_empty() {

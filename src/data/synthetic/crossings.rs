@@ -25,7 +25,7 @@
 //! sample's own future leaves no trace in its map (that would leak the answer into the input).
 
 use super::config::{CoverConfig, DrivingConfig};
-use super::cover::{Cover, CoverMap};
+use super::cover::{raise_near, Cover, CoverMap};
 use super::draw;
 use super::trails::{TrailNetwork, STEP_M};
 use super::wrap_angle;
@@ -183,22 +183,13 @@ pub fn tracks(
 /// `wear · (1 − (d / half)²)` within `half` = half of [`CoverConfig::worn_track_width_m`] of
 /// its points; trail cells and obstacles stay at 0.
 pub fn wear(cover: &CoverMap, tracks: &[Track], config: &CoverConfig) -> Vec<f64> {
-    let side = cover.side as i64;
     let half = 0.5 * config.worn_track_width_m;
-    let r = half.ceil() as i64;
     let mut wear = vec![0.0; cover.class.len()];
+    let keep = |k: usize| cover.class[k] != Cover::Trail && !cover.class[k].is_obstacle();
     for track in tracks {
-        for p in &track.points {
-            let (ci, cj) = (p[0].floor() as i64, p[1].floor() as i64);
-            for i in (ci - r).max(0)..=(ci + r).min(side - 1) {
-                for j in (cj - r).max(0)..=(cj + r).min(side - 1) {
-                    let k = (i * side + j) as usize;
-                    let d = (i as f64 + 0.5 - p[0]).hypot(j as f64 + 0.5 - p[1]);
-                    if d < half && cover.class[k] != Cover::Trail && !cover.class[k].is_obstacle() {
-                        wear[k] = f64::max(wear[k], track.wear * (1.0 - (d / half).powi(2)));
-                    }
-                }
-            }
+        for &p in &track.points {
+            let dist = |c: [f64; 2]| (c[0] - p[0]).hypot(c[1] - p[1]);
+            raise_near(&mut wear, cover.side, [p, p], half, track.wear, dist, keep);
         }
     }
     wear

@@ -24,7 +24,7 @@
 //! not fitted to those samples.
 
 use super::config::{DrivingConfig, SensorConfig};
-use super::cover::CoverMap;
+use super::cover::{raise_near, segment_distance, CoverMap};
 use super::draw;
 use super::trails::TrailNetwork;
 use crate::rng::ChaCha8Rng;
@@ -71,18 +71,9 @@ pub fn profile(
         let centre: Vec<[f64; 2]> =
             (0..net.trails[t].points.len()).map(|k| across(net, t, k, 1, line, driving.lane_margin_m, 0.0)).collect();
         for w in centre.windows(2) {
-            let clamp = |v: f64| (v.floor().max(0.0) as usize).min(side - 1);
-            let (i0, i1) = (clamp(w[0][0].min(w[1][0]) - half), clamp(w[0][0].max(w[1][0]) + half));
-            let (j0, j1) = (clamp(w[0][1].min(w[1][1]) - half), clamp(w[0][1].max(w[1][1]) + half));
-            for i in i0..=i1 {
-                for j in j0..=j1 {
-                    let k = i * side + j;
-                    let d = super::cover::segment_distance([i as f64 + 0.5, j as f64 + 0.5], w[0], w[1]);
-                    if cover.trail_edge_m[k] <= 0.0 && d < half {
-                        out[k] = f64::max(out[k], 1.0 - (d / half).powi(2));
-                    }
-                }
-            }
+            let bbox = [[w[0][0].min(w[1][0]), w[0][1].min(w[1][1])], [w[0][0].max(w[1][0]), w[0][1].max(w[1][1])]];
+            let dist = |c: [f64; 2]| segment_distance(c, w[0], w[1]);
+            raise_near(&mut out, side, bbox, half, 1.0, dist, |k| cover.trail_edge_m[k] <= 0.0);
         }
     }
     out
