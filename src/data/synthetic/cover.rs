@@ -140,7 +140,6 @@ pub(super) fn segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
 /// the shape lies inside the box `lo`–`hi`, so only the cells within `half` of it are visited.
 /// The worn tracks across clearings (`crossings`) and the trails' worn lines (`worn_lines`)
 /// are laid by it.
-#[allow(clippy::too_many_arguments)]
 pub(super) fn raise_near(
     out: &mut [f64],
     side: usize,
