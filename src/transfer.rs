@@ -130,11 +130,15 @@ pub struct TransferRow {
     pub label: String,
     /// Per real sample: NLL and Hausdorff distance, mean ± 95% interval over seeds.
     pub per_sample: Vec<(String, MeanCi, MeanCi)>,
+    /// The scores the means are of: each seed's, in the order given.
+    pub per_seed: Vec<(u64, Vec<SampleScore>)>,
 }
 
 impl TransferRow {
     /// Aggregates the scores of several seeds (each over the same real samples).
-    pub fn over_seeds(label: &str, seeds: &[&[SampleScore]]) -> Result<TransferRow> {
+    pub fn over_seeds(label: &str, seeds: &[(u64, &[SampleScore])]) -> Result<TransferRow> {
+        let per_seed: Vec<(u64, Vec<SampleScore>)> = seeds.iter().map(|(seed, s)| (*seed, s.to_vec())).collect();
+        let seeds: Vec<&[SampleScore]> = seeds.iter().map(|(_, s)| *s).collect();
         let first = seeds.first().ok_or_else(|| Error::invalid("transfer", format!("no scores for {label}")))?;
         let per_sample = first
             .iter()
@@ -154,17 +158,18 @@ impl TransferRow {
                 Ok((s.sample.clone(), pick(&|r| r.nll)?, pick(&|r| r.hausdorff)?))
             })
             .collect::<Result<_>>()?;
-        Ok(TransferRow { label: label.to_string(), per_sample })
+        Ok(TransferRow { label: label.to_string(), per_sample, per_seed })
     }
 }
 
 /// The transfer table in markdown: one column pair (NLL, Hausdorff) per real sample; the
-/// authors' model first when it was scored.
+/// authors' model first when it was scored. Rows of several seeds are followed by each
+/// seed's scores, so that a check on every seed (such as issue 12's floor) can be read off.
 pub fn markdown(dir: &Path, rows: &[TransferRow], reference: Option<&AuthorsReference>) -> Result<String> {
     let mut all = Vec::new();
     if let Some(r) = reference {
-        all.push(TransferRow::over_seeds("Authors' model (real training data)", &[&r.with_environment])?);
-        all.push(TransferRow::over_seeds("Authors' model, kinematics alone", &[&r.kinematics_only])?);
+        all.push(TransferRow::over_seeds("Authors' model (real training data)", &[(0, &r.with_environment)])?);
+        all.push(TransferRow::over_seeds("Authors' model, kinematics alone", &[(0, &r.kinematics_only)])?);
     }
     all.extend(rows.iter().cloned());
     let Some(first) = all.first() else { return Ok(String::new()) };
@@ -173,9 +178,9 @@ pub fn markdown(dir: &Path, rows: &[TransferRow], reference: Option<&AuthorsRefe
          distance per real sample, mean ± 95% interval over seeds.\n\n| Method |",
         dir.display()
     );
-    for (name, _, _) in &first.per_sample {
-        s.push_str(&format!(" {name} NLL | {name} Hausdorff |"));
-    }
+    let header: String =
+        first.per_sample.iter().map(|(name, _, _)| format!(" {name} NLL | {name} Hausdorff |")).collect();
+    s.push_str(&header);
     s.push_str(&format!("\n|---|{}\n", "---|---|".repeat(first.per_sample.len())));
     for r in &all {
         s.push_str(&format!("| {} |", r.label));
@@ -183,6 +188,23 @@ pub fn markdown(dir: &Path, rows: &[TransferRow], reference: Option<&AuthorsRefe
             s.push_str(&format!(" {} | {} |", nll.display(3), h.display(2)));
         }
         s.push('\n');
+    }
+    let several: Vec<&TransferRow> = all.iter().filter(|r| r.per_seed.len() > 1).collect();
+    if !several.is_empty() {
+        s.push_str(&format!(
+            "\nPer seed:\n\n| Method | seed |{}\n|---|---|{}\n",
+            &header[..],
+            "---|---|".repeat(first.per_sample.len())
+        ));
+        for r in several {
+            for (seed, scores) in &r.per_seed {
+                s.push_str(&format!("| {} | {seed} |", r.label));
+                for score in scores {
+                    s.push_str(&format!(" {:.3} | {:.2} |", score.nll, score.hausdorff));
+                }
+                s.push('\n');
+            }
+        }
     }
     Ok(s)
 }
@@ -202,15 +224,23 @@ mod tests {
     #[test]
     fn rows_average_each_real_sample_over_seeds() {
         let (s0, s1) = (scores([0.5, 1.0]), scores([0.7, 1.2]));
-        let row = TransferRow::over_seeds("ours", &[&s0, &s1]).unwrap();
+        let row = TransferRow::over_seeds("ours", &[(3, &s0), (5, &s1)]).unwrap();
         assert_eq!(row.per_sample.len(), 2);
         assert!((row.per_sample[0].1.mean - 0.6).abs() < 1e-12 && row.per_sample[0].1.n == 2);
         assert!((row.per_sample[1].2.mean - 2.2).abs() < 1e-12);
-        let text = markdown(Path::new("real"), &[row], None).unwrap();
+        let single = TransferRow::over_seeds("one seed", &[(0, &s0)]).unwrap();
+        let text = markdown(Path::new("real"), &[row, single], None).unwrap();
         assert!(text.contains("| ours | 0.600 ± 1.271 |") && text.contains("b Hausdorff"), "{text}");
+        // Each seed's scores under the means, for the rows of several seeds only.
+        assert!(text.contains("| ours | 3 | 0.500 | 1.00 | 1.000 | 2.00 |"), "{text}");
+        assert!(text.contains("| ours | 5 | 0.700 | 1.40 | 1.200 | 2.40 |"), "{text}");
+        assert!(!text.contains("| one seed | 0 |"), "{text}");
         let mut other = scores([0.5, 1.0]);
         other[1].sample = "c".into();
-        assert!(TransferRow::over_seeds("ours", &[&s0, &other]).unwrap_err().to_string().contains("different"));
+        assert!(TransferRow::over_seeds("ours", &[(0, &s0), (1, &other)])
+            .unwrap_err()
+            .to_string()
+            .contains("different"));
     }
 
     #[test]

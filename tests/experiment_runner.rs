@@ -143,6 +143,11 @@ fn run_resume_and_shards_give_one_table() {
         // Without its environment channels the same model forecasts differently.
         let alone = transfer.lines().find(|l| l.starts_with("| Ours, kinematics alone |")).unwrap();
         assert_ne!(ours.split(" | ").nth(1), alone.split(" | ").nth(1), "{transfer}");
+        // Under the means, each of its seeds' scores: one number per cell, no interval.
+        let per_seed = transfer.split("Per seed:").nth(1).unwrap_or_else(|| panic!("no seeds in\n{transfer}"));
+        let seeds: Vec<&str> = per_seed.lines().filter(|l| l.starts_with("| Ours | ")).collect();
+        assert_eq!(seeds.len(), 2, "{per_seed}");
+        assert!(seeds.iter().all(|l| !l.contains(" ± ") && l.split(" | ").count() == 6), "{per_seed}");
     }
     // Every run directory records its resolved configuration, seed and code version.
     let plan: serde_json::Value =

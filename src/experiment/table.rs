@@ -244,8 +244,9 @@ pub fn transfer_rows(rows: &[Row], results: &BTreeMap<String, RunResult>) -> Res
     let mut out = Vec::new();
     for row in rows {
         let label = row_label(row);
-        let observed = results_of(row, results).filter_map(|r| r.transfer.as_deref());
-        let kinematics = results_of(row, results).filter_map(|r| r.transfer_kinematics_only.as_deref());
+        let observed = results_of(row, results).filter_map(|r| Some((r.seed, r.transfer.as_deref()?)));
+        let kinematics =
+            results_of(row, results).filter_map(|r| Some((r.seed, r.transfer_kinematics_only.as_deref()?)));
         for (label, scores) in [
             (label.clone(), observed.collect::<Vec<_>>()),
             (format!("{label}, kinematics alone"), kinematics.collect()),
