@@ -193,7 +193,7 @@ pub fn markdown(dir: &Path, rows: &[TransferRow], reference: Option<&AuthorsRefe
     if !several.is_empty() {
         s.push_str(&format!(
             "\nPer seed:\n\n| Method | seed |{}\n|---|---|{}\n",
-            &header[..],
+            header,
             "---|---|".repeat(first.per_sample.len())
         ));
         for r in several {

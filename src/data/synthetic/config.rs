@@ -23,9 +23,9 @@ pub struct GeneratorConfig {
     pub samples: usize,
     /// Samples cut from one scene; the number of scenes is `ceil(samples / samples_per_scene)`
     /// and the samples are spread evenly over them. Default 25. Ten (100 scenes, 70 for
-    /// training) was probed for issue 12: the transfer check got better on seed 0's benchmark
-    /// and worse on seed 33's and seed 7's, and the realism judge's interval fell to include zero on
-    /// two of seven seeds (README, Realism), so it is not the default.
+    /// training) was probed for issue 12: the transfer check got better on seed 0's
+    /// benchmark and worse on seed 33's and seed 7's, and the realism judge's interval came
+    /// to include zero on two of seven seeds (README, Realism), so it is not the default.
     pub samples_per_scene: usize,
     /// Side of the square sample crop in cells (the paper's 80). The vehicle's cell at t0 is
     /// crop cell `(grid / 2, grid / 2)`. Default 80.
