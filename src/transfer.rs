@@ -137,9 +137,7 @@ pub struct TransferRow {
 impl TransferRow {
     /// Aggregates the scores of several seeds (each over the same real samples).
     pub fn over_seeds(label: &str, seeds: &[(u64, &[SampleScore])]) -> Result<TransferRow> {
-        let per_seed: Vec<(u64, Vec<SampleScore>)> = seeds.iter().map(|(seed, s)| (*seed, s.to_vec())).collect();
-        let seeds: Vec<&[SampleScore]> = seeds.iter().map(|(_, s)| *s).collect();
-        let first = seeds.first().ok_or_else(|| Error::invalid("transfer", format!("no scores for {label}")))?;
+        let (_, first) = seeds.first().ok_or_else(|| Error::invalid("transfer", format!("no scores for {label}")))?;
         let per_sample = first
             .iter()
             .enumerate()
@@ -147,7 +145,7 @@ impl TransferRow {
                 let pick = |f: &dyn Fn(&SampleScore) -> f64| -> Result<MeanCi> {
                     let v: Vec<f64> = seeds
                         .iter()
-                        .map(|run| {
+                        .map(|(_, run)| {
                             run.get(i).filter(|r| r.sample == s.sample).map(f).ok_or_else(|| {
                                 Error::invalid("transfer", format!("{label}: runs scored different real samples"))
                             })
@@ -158,6 +156,7 @@ impl TransferRow {
                 Ok((s.sample.clone(), pick(&|r| r.nll)?, pick(&|r| r.hausdorff)?))
             })
             .collect::<Result<_>>()?;
+        let per_seed = seeds.iter().map(|(seed, run)| (*seed, run.to_vec())).collect();
         Ok(TransferRow { label: label.to_string(), per_sample, per_seed })
     }
 }
@@ -180,8 +179,8 @@ pub fn markdown(dir: &Path, rows: &[TransferRow], reference: Option<&AuthorsRefe
     );
     let header: String =
         first.per_sample.iter().map(|(name, _, _)| format!(" {name} NLL | {name} Hausdorff |")).collect();
-    s.push_str(&header);
-    s.push_str(&format!("\n|---|{}\n", "---|---|".repeat(first.per_sample.len())));
+    let rule = "---|---|".repeat(first.per_sample.len());
+    s.push_str(&format!("{header}\n|---|{rule}\n"));
     for r in &all {
         s.push_str(&format!("| {} |", r.label));
         for (_, nll, h) in &r.per_sample {
@@ -191,11 +190,7 @@ pub fn markdown(dir: &Path, rows: &[TransferRow], reference: Option<&AuthorsRefe
     }
     let several: Vec<&TransferRow> = all.iter().filter(|r| r.per_seed.len() > 1).collect();
     if !several.is_empty() {
-        s.push_str(&format!(
-            "\nPer seed:\n\n| Method | seed |{}\n|---|---|{}\n",
-            header,
-            "---|---|".repeat(first.per_sample.len())
-        ));
+        s.push_str(&format!("\nPer seed:\n\n| Method | seed |{header}\n|---|---|{rule}\n"));
         for r in several {
             for (seed, scores) in &r.per_seed {
                 s.push_str(&format!("| {} | {seed} |", r.label));
