@@ -54,7 +54,7 @@ pub fn nll_seq(policies: &[Policy], path: &[Cell], source: &str) -> Result<Nll> 
     let mut zero = 0;
     for (t, w) in path.windows(2).enumerate() {
         let a = Grid::action_between(w[0], w[1]).expect("checked to be 4-connected");
-        let lp = policies[t.min(policies.len() - 1)].log_prob[a][g.index(w[0])];
+        let lp = policies[t.min(policies.len() - 1)].log_prob(a, g.index(w[0]));
         if lp == f64::NEG_INFINITY {
             zero += 1;
         } else {

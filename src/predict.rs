@@ -110,8 +110,8 @@ fn moves(policy: &Policy, path: &[Cell]) -> Vec<Move> {
             Move {
                 cell: w[0],
                 action: ACTION_NAMES[a],
-                prob: std::array::from_fn(|b| policy.log_prob[b][s].exp()),
-                nll: -policy.log_prob[a][s],
+                prob: std::array::from_fn(|b| policy.log_prob(b, s).exp()),
+                nll: -policy.log_prob(a, s),
             }
         })
         .collect()

@@ -122,7 +122,7 @@ fn score(
             // `nll` has checked that the path is 4-connected and on the grid.
             let moves = path
                 .windows(2)
-                .map(|w| p.log_prob[Grid::action_between(w[0], w[1]).expect("4-connected")][p.grid.index(w[0])])
+                .map(|w| p.log_prob(Grid::action_between(w[0], w[1]).expect("4-connected"), p.grid.index(w[0])))
                 .collect();
             Ok(Scored { nll, moves })
         })

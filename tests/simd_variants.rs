@@ -23,7 +23,7 @@ fn outputs() -> Vec<u64> {
         let p = Policy::from_values(g, &reward, &v.value, vi.discount, backup, 20.0).unwrap();
         let d = svf::expected_svf(&p, (18, 20), 60).unwrap();
         bits.extend(v.value.iter().map(|x| x.to_bits()));
-        bits.extend(p.log_prob.iter().flatten().map(|x| x.to_bits()));
+        bits.extend((0..4).flat_map(|a| (0..g.len()).map(move |s| (a, s))).map(|(a, s)| p.log_prob(a, s).to_bits()));
         bits.extend(p.prob.iter().flatten().map(|x| x.to_bits() as u64));
         bits.extend(d.iter().map(|x| x.to_bits()));
     }

@@ -6,11 +6,14 @@
 //! * `soft` backup: `π(a|s) = softmax_a(β · (r(s) + γ·V(s')))`, consistent with the soft
 //!   value iteration in [`super::value`] (the `r(s)` term cancels in the softmax).
 //!
-//! Log-probabilities are computed in log space (`βQ − logsumexp βQ`) and kept in double
-//! precision, so no probability is ever rounded to zero before it is scored. Probabilities,
-//! which drive visitation propagation and sampling, are kept in single precision: that halves
-//! the memory traffic of the visitation kernel, and the visitation they produce agrees with a
-//! double-precision computation to about 1e-6 (the golden-file test checks 1e-3).
+//! Log-probabilities are computed in log space (`βQ − logsumexp βQ`) and in double precision,
+//! so no probability is ever rounded to zero before it is scored; they are computed when asked
+//! for ([`Policy::log_prob`], from the logits and each state's normaliser, which are kept):
+//! only the NLL reads them, at the cells of a path, and the logarithm per state was a fifth of
+//! the policy's arithmetic. Probabilities, which drive visitation propagation and sampling,
+//! are kept in single precision: that halves the memory traffic of the visitation kernel, and
+//! the visitation they produce agrees with a double-precision computation to about 1e-6 (the
+//! golden-file test checks 1e-3).
 //!
 //! The paper calls its policy an "annealed softmax" (Alg. 2). The authors' public code keeps β
 //! constant at 20; [`SoftmaxSchedule`] makes β a function of the training step — constant (the
@@ -30,13 +33,15 @@ pub struct Policy {
     pub grid: Grid,
     /// `π(a|s)` as `prob[a][s]` (single precision).
     pub prob: [Vec<f32>; N_ACTIONS],
-    /// `log π(a|s)` as `log_prob[a][s]`.
-    pub log_prob: [Vec<f64>; N_ACTIONS],
+    /// The logits `l[a][s]`.
+    logit: [Vec<f64>; N_ACTIONS],
+    /// `Σ_a exp(l[a][s] − max_a l[a][s])` per state, in [1, 4] (NaN when every logit is −∞).
+    norm: Vec<f64>,
 }
 
 impl Policy {
     /// Builds a policy from per-action logits `logit[a][s]` (normalised per state).
-    pub fn from_logits(grid: Grid, mut logit: [Vec<f64>; N_ACTIONS]) -> Result<Self> {
+    pub fn from_logits(grid: Grid, logit: [Vec<f64>; N_ACTIONS]) -> Result<Self> {
         for (a, l) in logit.iter().enumerate() {
             if l.len() != grid.len() {
                 return Err(Error::shape("Policy::from_logits", &[&[l.len()], &[grid.len()]], "one logit per state"));
@@ -50,32 +55,41 @@ impl Policy {
                 ));
             }
         }
-        let n = grid.len();
-        let mut prob: [Vec<f32>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; n]);
-        {
-            let [p0, p1, p2, p3] = &mut prob;
-            let [l0, l1, l2, l3] = &mut logit;
-            normalise([l0, l1, l2, l3], [p0, p1, p2, p3]);
-        }
-        let log_prob = logit;
-        if log_prob[0].iter().fold(false, |bad, v| bad | v.is_nan()) {
-            let s = log_prob[0].iter().position(|v| v.is_nan()).expect("found above");
+        let policy = Policy::normalised(grid, logit);
+        if policy.norm.iter().fold(false, |bad, v| bad | v.is_nan()) {
+            let s = policy.norm.iter().position(|v| v.is_nan()).expect("found above");
             return Err(Error::invalid(
                 "policy logits",
                 format!("every action has zero probability at cell {:?}", grid.cell(s)),
             ));
         }
-        Ok(Policy { grid, prob, log_prob })
+        Ok(policy)
+    }
+
+    /// The policy of logits `logit[a][s]`: their softmax per state (see [`normalise`]).
+    fn normalised(grid: Grid, logit: [Vec<f64>; N_ACTIONS]) -> Self {
+        let n = grid.len();
+        let mut prob: [Vec<f32>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; n]);
+        let mut norm = vec![0.0; n];
+        {
+            let [p0, p1, p2, p3] = &mut prob;
+            let [l0, l1, l2, l3] = &logit;
+            normalise([l0, l1, l2, l3], [p0, p1, p2, p3], &mut norm);
+        }
+        Policy { grid, prob, logit, norm }
+    }
+
+    /// `log π(a|s)`: `l − max l − log Σ exp(l − max l)` over the state's logits `l`.
+    #[inline]
+    pub fn log_prob(&self, a: usize, s: usize) -> f64 {
+        let l = |b: usize| self.logit[b][s];
+        l(a) - (fmax(fmax(l(0), l(1)), fmax(l(2), l(3))) + ln(self.norm[s]))
     }
 
     /// The uniform random policy (the paper's "Random" row).
     pub fn uniform(grid: Grid) -> Self {
         let n = grid.len();
-        Policy {
-            grid,
-            prob: std::array::from_fn(|_| vec![0.25f32; n]),
-            log_prob: std::array::from_fn(|_| vec![0.25f64.ln(); n]),
-        }
+        Policy::normalised(grid, std::array::from_fn(|_| vec![0.0; n]))
     }
 
     /// The policy of a solved MDP: softmax over `β · Q(s, a)` with `Q` as the backup defines it.
@@ -109,10 +123,10 @@ impl Policy {
         // The logits are β·Q of the four neighbours: the rows of `next_term` shifted by one
         // column either way, and the rows below and above (moves off the grid stay put).
         let (n, c) = (grid.len(), grid.cols);
-        let mut log_prob: [Vec<f64>; N_ACTIONS] = std::array::from_fn(|_| Vec::with_capacity(n));
+        let mut logit: [Vec<f64>; N_ACTIONS] = std::array::from_fn(|_| Vec::with_capacity(n));
         for x in 0..grid.rows {
             let row = &next_term[x * c..(x + 1) * c];
-            let [right, up, left, down] = &mut log_prob;
+            let [right, up, left, down] = &mut logit;
             right.extend_from_slice(&row[1..]);
             right.push(row[c - 1]);
             up.extend_from_slice(if x + 1 < grid.rows { &next_term[(x + 1) * c..(x + 2) * c] } else { row });
@@ -120,37 +134,28 @@ impl Policy {
             left.extend_from_slice(&row[..c - 1]);
             down.extend_from_slice(if x > 0 { &next_term[(x - 1) * c..x * c] } else { row });
         }
-        let mut prob: [Vec<f32>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; n]);
-        {
-            let [l0, l1, l2, l3] = &mut log_prob;
-            let [p0, p1, p2, p3] = &mut prob;
-            normalise([l0, l1, l2, l3], [p0, p1, p2, p3]);
-        }
-        Ok(Policy { grid, prob, log_prob })
+        Ok(Policy::normalised(grid, logit))
     }
 }
 
 simd_dispatch! {
-    /// Per state: `log π = l − max l − log Σ exp(l − max l)`, written over the logits `l` in
-    /// place, and `π = exp(l − max l) / Σ exp(l − max l)` into `prob`, for equally long runs
-    /// of states. The exponentials are computed once, in double precision, summed there and
-    /// kept in single precision for `π`; the sum lies in [1, 4], so its logarithm needs no
-    /// special cases. A state whose logits are all −∞ gets NaN (reported by the caller).
-    fn normalise(logit: [&mut [f64]; N_ACTIONS], prob: [&mut [f32]; N_ACTIONS]) -> () {
-        let n = logit[0].len();
+    /// Per state: `π = exp(l − max l) / Σ exp(l − max l)` of the logits `l` into `prob`, and
+    /// the sum into `norm`, for equally long runs of states. The exponentials are computed
+    /// once, in double precision, summed there and kept in single precision for `π`; the sum
+    /// lies in [1, 4], so its logarithm ([`Policy::log_prob`]) needs no special cases. A state
+    /// whose logits are all −∞ gets NaN (reported by the caller).
+    fn normalise(logit: [&[f64]; N_ACTIONS], prob: [&mut [f32]; N_ACTIONS], norm: &mut [f64]) -> () {
+        let n = norm.len();
         let [l0, l1, l2, l3] = logit;
-        let (l0, l1, l2, l3) = (&mut l0[..n], &mut l1[..n], &mut l2[..n], &mut l3[..n]);
+        let (l0, l1, l2, l3) = (&l0[..n], &l1[..n], &l2[..n], &l3[..n]);
         let [p0, p1, p2, p3] = prob;
         let (p0, p1, p2, p3) = (&mut p0[..n], &mut p1[..n], &mut p2[..n], &mut p3[..n]);
         for s in 0..n {
             let m = fmax(fmax(l0[s], l1[s]), fmax(l2[s], l3[s]));
             let e = [exp(l0[s] - m), exp(l1[s] - m), exp(l2[s] - m), exp(l3[s] - m)];
             let sum = ((e[0] + e[1]) + e[2]) + e[3];
-            let (lse, scale) = (m + ln(sum), (1.0 / sum) as f32);
-            l0[s] -= lse;
-            l1[s] -= lse;
-            l2[s] -= lse;
-            l3[s] -= lse;
+            let scale = (1.0 / sum) as f32;
+            norm[s] = sum;
             p0[s] = e[0] as f32 * scale;
             p1[s] = e[1] as f32 * scale;
             p2[s] = e[2] as f32 * scale;
@@ -240,11 +245,20 @@ mod tests {
                 assert!((total - 1.0).abs() < 1e-6);
                 assert!((0..4).all(|a| p.prob[a][s] >= 0.0));
                 assert!((0..4).all(
-                    |a| (p.log_prob[a][s].exp() - p.prob[a][s] as f64).abs() <= 1e-6 * p.prob[a][s] as f64 + 1e-38
+                    |a| (p.log_prob(a, s).exp() - p.prob[a][s] as f64).abs() <= 1e-6 * p.prob[a][s] as f64 + 1e-38
                 ));
-                let lse: f64 = (0..4).map(|a| p.log_prob[a][s].exp()).sum();
+                let lse: f64 = (0..4).map(|a| p.log_prob(a, s).exp()).sum();
                 assert!((lse - 1.0).abs() < 1e-12);
             }
+        }
+    }
+
+    #[test]
+    fn the_uniform_policy_is_a_quarter_per_action() {
+        let p = Policy::uniform(Grid { rows: 3, cols: 4 });
+        for (a, s) in [(0, 0), (3, 11), (1, 5)] {
+            assert_eq!(p.prob[a][s], 0.25);
+            assert_eq!(p.log_prob(a, s).to_bits(), 0.25f64.ln().to_bits());
         }
     }
 
@@ -258,7 +272,7 @@ mod tests {
         let logits = [2.0 * (1.0 + 0.9 * 2.0), 2.0 * 0.9, 2.0 * 0.45, 2.0 * 0.9];
         let lse = logits.iter().map(|l: &f64| l.exp()).sum::<f64>().ln();
         for (a, l) in logits.iter().enumerate() {
-            assert!((p.log_prob[a][1] - (l - lse)).abs() < 1e-12, "action {a}");
+            assert!((p.log_prob(a, 1) - (l - lse)).abs() < 1e-12, "action {a}");
         }
     }
 

@@ -127,61 +127,63 @@ fn neighbours(v: &[f64], g: Grid, x: usize, y: usize) -> [f64; 4] {
     ]
 }
 
+/// Column of a padded row where the grid's first column lies: one 64-byte line of `f64` in,
+/// so that each row's cells start on a line, with the left ghost cell just before them.
+const FIRST: usize = 8;
+
 simd_dispatch! {
     /// Synchronous value iteration. Values live in a buffer with a one-cell border of ghost
     /// cells that repeat the edge values — which is exactly "a move off the grid stays put" —
-    /// so every sweep is one long shifted-buffer update over all rows at once, ghost columns
-    /// included (their values are garbage until they are reset to the edges), with no edge
-    /// cases. The largest change is taken in the same loop, over the cells of the grid (a
-    /// ghost cell's reward is NaN, which marks it). Returns the values, the sweeps done and
-    /// the last residual.
+    /// so every cell of a row is the same shifted-buffer update, with no edge cases. Each row
+    /// is padded to whole 64-byte lines with its cells starting on one ([`FIRST`]), and a
+    /// sweep updates each row's cells only (the 80 cells of the paper's rows are ten vectors
+    /// of eight). The largest change is taken in the same loop. Returns the values, the sweeps
+    /// done and the last residual.
     #[allow(clippy::too_many_arguments)]
     fn sync_iterate(reward: &[f64], g: Grid, gamma: f64, backup: Backup, bg: f64, tolerance: f64, max_iterations: usize) -> (Vec<f64>, usize, f64) {
         let (rows, c) = (g.rows, g.cols);
-        // Rows padded to whole 64-byte lines, which start on a line: a vector's loads then
-        // split across lines only for the left and right neighbours.
-        let w = (c + 2).next_multiple_of(8);
+        // The left ghost at `FIRST − 1`, the cells, the right ghost, padding to a whole line.
+        let w = (FIRST + c + 1).next_multiple_of(8);
         let n = (rows + 2) * w;
         let view = |v: &[f64]| v.as_ptr().align_offset(64).min(8);
         let mut a = vec![0.0; n + 8];
         let mut b = a.clone();
-        let mut r = vec![f64::NAN; n + 8];
+        let mut r = vec![0.0; n + 8];
         let o = view(&r);
         for x in 0..rows {
-            r[o + (x + 1) * w + 1..o + (x + 1) * w + 1 + c].copy_from_slice(&reward[x * c..(x + 1) * c]);
+            r[o + (x + 1) * w + FIRST..][..c].copy_from_slice(&reward[x * c..(x + 1) * c]);
         }
         let r = &r[o..o + n];
-        // Rows 1 ..= rows of the buffer, ghost columns included.
-        let (lo, hi) = (w, (rows + 1) * w);
         let (mut iterations, mut residual) = (0, f64::INFINITY);
         while iterations < max_iterations && residual > tolerance {
             iterations += 1;
             let (oa, ob) = (view(&a), view(&b));
             {
                 let (a, b) = (&a[oa..oa + n], &mut b[ob..ob + n]);
-                let (right, left, up, down) = (&a[lo + 1..hi + 1], &a[lo - 1..hi - 1], &a[lo + w..hi + w], &a[lo - w..hi - w]);
-                let (r, old, out) = (&r[lo..hi], &a[lo..hi], &mut b[lo..hi]);
                 // The largest change, as the largest bit pattern of |change|: for non-negative
                 // floats the integer order is the numeric one, and an integer maximum
-                // vectorises (a float one does not, without reassociation). A ghost or
-                // padding cell's change is NaN (its reward is NaN) and is skipped.
-                let wide = if backup == Backup::Authors { authors_sweep_wide(a, [lo, hi, w], r, out, gamma) } else { None };
+                // vectorises (a float one does not, without reassociation).
+                let wide = if backup == Backup::Authors { authors_sweep_wide(a, b, r, [rows, c, w], gamma) } else { None };
                 let largest = wide.unwrap_or_else(|| {
                     let mut largest = 0i64;
-                    let mut change = |i: usize, v: f64| {
-                        let d = (v - old[i]).abs();
-                        largest = largest.max(if d.is_nan() { 0 } else { d.to_bits() as i64 });
-                        out[i] = v;
-                    };
-                    match backup {
-                        Backup::Authors => {
-                            for i in 0..hi - lo {
-                                change(i, r[i] + gamma * fmax(fmax(right[i], up[i]), fmax(left[i], down[i])));
+                    for x in 1..=rows {
+                        let k = x * w + FIRST;
+                        let (right, left, up, down) = (&a[k + 1..][..c], &a[k - 1..][..c], &a[k + w..][..c], &a[k - w..][..c]);
+                        let (r, old, out) = (&r[k..][..c], &a[k..][..c], &mut b[k..][..c]);
+                        let mut change = |i: usize, v: f64| {
+                            largest = largest.max((v - old[i]).abs().to_bits() as i64);
+                            out[i] = v;
+                        };
+                        match backup {
+                            Backup::Authors => {
+                                for i in 0..c {
+                                    change(i, r[i] + gamma * fmax(fmax(right[i], up[i]), fmax(left[i], down[i])));
+                                }
                             }
-                        }
-                        Backup::Soft => {
-                            for i in 0..hi - lo {
-                                change(i, r[i] + gamma * combine([right[i], up[i], left[i], down[i]], backup, bg));
+                            Backup::Soft => {
+                                for i in 0..c {
+                                    change(i, r[i] + gamma * combine([right[i], up[i], left[i], down[i]], backup, bg));
+                                }
                             }
                         }
                     }
@@ -190,8 +192,9 @@ simd_dispatch! {
                 residual = f64::from_bits(largest as u64);
                 // Ghost columns and rows repeat the edge cells.
                 for x in 1..=rows {
-                    b[x * w] = b[x * w + 1];
-                    b[x * w + c + 1] = b[x * w + c];
+                    let k = x * w + FIRST;
+                    b[k - 1] = b[k];
+                    b[k + c] = b[k + c - 1];
                 }
                 b.copy_within(w..2 * w, 0);
                 b.copy_within(rows * w..(rows + 1) * w, (rows + 1) * w);
@@ -201,7 +204,7 @@ simd_dispatch! {
         let a = &a[view(&a)..];
         let mut value = Vec::with_capacity(rows * c);
         for x in 1..=rows {
-            value.extend_from_slice(&a[x * w + 1..x * w + 1 + c]);
+            value.extend_from_slice(&a[x * w + FIRST..][..c]);
         }
         (value, iterations, residual)
     }
@@ -209,59 +212,71 @@ simd_dispatch! {
 
 /// One sweep of the authors' backup by the AVX-512 kernel, when the kernels run at that level
 /// ([`crate::simd::level`]); `None` otherwise, and the caller's loop does it.
-fn authors_sweep_wide(a: &[f64], span: [usize; 3], r: &[f64], out: &mut [f64], gamma: f64) -> Option<i64> {
+fn authors_sweep_wide(a: &[f64], b: &mut [f64], r: &[f64], shape: [usize; 3], gamma: f64) -> Option<i64> {
     #[cfg(target_arch = "x86_64")]
     if crate::simd::level() == crate::simd::Level::Avx512 {
         // SAFETY: `level` returns `Avx512` only when the CPU has it.
-        return Some(unsafe { authors_sweep_avx512(a, span, r, out, gamma) });
+        return Some(unsafe { authors_sweep_avx512(a, b, r, shape, gamma) });
     }
-    let _ = (a, span, r, out, gamma);
+    let _ = (a, b, r, shape, gamma);
     None
 }
 
-/// The authors' sweep of [`sync_iterate`] over the padded buffer `a` (rows `lo..hi` of width
-/// `w`, which start on 64-byte lines): the loop the compiler makes of it loads the left and
-/// right neighbours as two more vectors, each across two cache lines; here they are shifted out
-/// of the centre vector and its neighbours in registers (`valignq`), so each vector of eight
-/// cells takes four aligned loads instead of six. The same operations on each cell in the same
-/// order (`r + γ·max(max(right, up), max(left, down))`, `vmaxpd` being `a > b ? a : b` as
-/// [`fmax`]) give the same bits; returns the largest |change| as its bit pattern, NaNs skipped.
+/// The authors' sweep of [`sync_iterate`] from the padded buffer `a` into `b` (`rows` rows of
+/// `c` cells from column [`FIRST`] of rows of width `w`, which start on 64-byte lines; `r`
+/// laid out alike): the loop the compiler makes of it loads the left and right neighbours as
+/// two more vectors, each across two cache lines; here they are shifted out of the centre
+/// vector and its neighbours in registers (`valignq`), so each vector of eight cells takes
+/// four aligned loads instead of six. The same operations on each cell in the same order
+/// (`r + γ·max(max(right, up), max(left, down))`, `vmaxpd` being `a > b ? a : b` as
+/// [`fmax`]) give the same bits. Returns the largest |change| as its bit pattern, taken with
+/// an integer maximum (for non-negative floats the integer order is the numeric one), which
+/// runs beside the floating-point maxima instead of on their ports; a row's last vector, when
+/// the row's length is not a multiple of eight, masks out the ghost and padding cells it
+/// covers.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn authors_sweep_avx512(a: &[f64], [lo, hi, w]: [usize; 3], r: &[f64], out: &mut [f64], gamma: f64) -> i64 {
+fn authors_sweep_avx512(a: &[f64], b: &mut [f64], r: &[f64], [rows, c, w]: [usize; 3], gamma: f64) -> i64 {
     use std::arch::x86_64::*;
-    let n = hi - lo;
-    assert!(lo >= w && w >= 8 && n.is_multiple_of(8) && hi + w <= a.len() && r.len() == n && out.len() == n);
+    let vectors = c.div_ceil(8);
+    let n = (rows + 2) * w;
+    assert!(w.is_multiple_of(8) && FIRST + 8 * vectors <= w && a.len() >= n && b.len() >= n && r.len() >= n);
     let (p, g) = (a.as_ptr(), _mm512_set1_pd(gamma));
     let magnitude = _mm512_set1_epi64(i64::MAX);
-    let mut largest = _mm512_setzero_pd();
-    // SAFETY (every load and store below): the assertion keeps `lo − 8 … hi + 8` and
-    // `lo − w … hi + w` inside `a`, and `0 … n` inside `r` and `out`.
-    let (mut before, mut here) = unsafe { (_mm512_loadu_pd(p.add(lo - 8)), _mm512_loadu_pd(p.add(lo))) };
-    for i in (0..n).step_by(8) {
-        let k = lo + i;
-        let (after, up, down, reward) = unsafe {
-            (
-                _mm512_loadu_pd(p.add(k + 8)),
-                _mm512_loadu_pd(p.add(k + w)),
-                _mm512_loadu_pd(p.add(k - w)),
-                _mm512_loadu_pd(r.as_ptr().add(i)),
-            )
-        };
-        let right =
-            _mm512_castsi512_pd(_mm512_alignr_epi64::<1>(_mm512_castpd_si512(after), _mm512_castpd_si512(here)));
-        let left =
-            _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(_mm512_castpd_si512(here), _mm512_castpd_si512(before)));
-        let v =
-            _mm512_add_pd(reward, _mm512_mul_pd(g, _mm512_max_pd(_mm512_max_pd(right, up), _mm512_max_pd(left, down))));
-        // |change|, then `vmaxpd`, which returns its second operand when either is NaN: a ghost
-        // cell's NaN change leaves `largest` as it was, with no mask.
-        let change = _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(_mm512_sub_pd(v, here)), magnitude));
-        largest = _mm512_max_pd(change, largest);
-        unsafe { _mm512_storeu_pd(out.as_mut_ptr().add(i), v) };
-        (before, here) = (here, after);
+    let mut largest = _mm512_setzero_si512();
+    // The lanes of a row's last vector that hold its cells.
+    let tail: __mmask8 = if c.is_multiple_of(8) { 0xff } else { (1u8 << (c % 8)) - 1 };
+    for x in 1..=rows {
+        let row = x * w + FIRST;
+        // SAFETY (every load and store below): the assertion keeps `row − 8 … row + 8·vectors
+        // + 8` (at most the end of row `x`'s padded line plus one vector, inside row `x + 1`)
+        // and `row ± w` of rows 0 … rows + 1 inside `a`, `b` and `r`.
+        let (mut before, mut here) = unsafe { (_mm512_loadu_pd(p.add(row - 8)), _mm512_loadu_pd(p.add(row))) };
+        for (j, k) in (row..row + 8 * vectors).step_by(8).enumerate() {
+            let (after, up, down, reward) = unsafe {
+                (
+                    _mm512_loadu_pd(p.add(k + 8)),
+                    _mm512_loadu_pd(p.add(k + w)),
+                    _mm512_loadu_pd(p.add(k - w)),
+                    _mm512_loadu_pd(r.as_ptr().add(k)),
+                )
+            };
+            let right =
+                _mm512_castsi512_pd(_mm512_alignr_epi64::<1>(_mm512_castpd_si512(after), _mm512_castpd_si512(here)));
+            let left =
+                _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(_mm512_castpd_si512(here), _mm512_castpd_si512(before)));
+            let v = _mm512_add_pd(
+                reward,
+                _mm512_mul_pd(g, _mm512_max_pd(_mm512_max_pd(right, up), _mm512_max_pd(left, down))),
+            );
+            let change = _mm512_and_si512(_mm512_castpd_si512(_mm512_sub_pd(v, here)), magnitude);
+            let lanes = if j + 1 < vectors { 0xff } else { tail };
+            largest = _mm512_mask_max_epi64(largest, lanes, change, largest);
+            unsafe { _mm512_storeu_pd(b.as_mut_ptr().add(k), v) };
+            (before, here) = (here, after);
+        }
     }
-    _mm512_reduce_max_epi64(_mm512_castpd_si512(largest))
+    _mm512_reduce_max_epi64(largest)
 }
 
 /// Runs value iteration for `reward` (row-major, one value per cell) on `grid`. For the soft
@@ -351,7 +366,7 @@ mod tests {
         (v, iterations, residual)
     }
 
-    /// The padded-buffer kernel (ghost cells, NaN-marked residual) gives the definition's bits:
+    /// The padded-buffer kernel (ghost cells, masked residual) gives the definition's bits:
     /// values, sweep count and residual, on grids with and without padding columns.
     #[test]
     fn synchronous_iteration_equals_the_definition_bit_for_bit() {
