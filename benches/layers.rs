@@ -47,6 +47,7 @@ fn main() {
     if std::env::args().any(|a| a == "--list") {
         return;
     }
+    kinirl::recycle::enable(kinirl::recycle::DEFAULT_BUDGET);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("thread pool");
     pool.install(|| {
         let n = 2048;

@@ -28,6 +28,7 @@ fn conv_flops(net: &Network, grid: usize) -> u64 {
 }
 
 fn bench(c: &mut Criterion) {
+    kinirl::recycle::enable(kinirl::recycle::DEFAULT_BUDGET);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("thread pool");
     let net = Network::new(NetworkConfig::default(), InitScheme::Authors, 0).expect("network");
     for (label, batch, grid) in SHAPES {

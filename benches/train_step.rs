@@ -21,6 +21,7 @@ use kinirl::train::Trainer;
 static ALLOC: kinirl::alloc::CachingAlloc = kinirl::alloc::CachingAlloc;
 
 fn bench(c: &mut Criterion) {
+    kinirl::recycle::enable(kinirl::recycle::DEFAULT_BUDGET);
     let dir = std::env::temp_dir().join(format!("kinirl-bench-train-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let gen = GeneratorConfig { samples: 100, ..GeneratorConfig::default() };

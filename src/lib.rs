@@ -39,3 +39,4 @@ pub mod predict;
 pub mod progress;
 pub mod realism;
 pub mod recovery;
+pub mod recycle;

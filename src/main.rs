@@ -40,6 +40,7 @@ macro_rules! outln {
 static ALLOC: kinirl::alloc::CachingAlloc = kinirl::alloc::CachingAlloc;
 
 fn main() {
+    kinirl::recycle::enable(kinirl::recycle::DEFAULT_BUDGET);
     if let Err(e) = run(Cli::parse()) {
         eprintln!("error: {e:#}");
         std::process::exit(1);

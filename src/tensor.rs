@@ -91,11 +91,18 @@ macro_rules! impl_float {
 impl_float!(f32, "f32");
 impl_float!(f64, "f64");
 
-/// A dense row-major tensor.
+/// A dense row-major tensor. Dropping one hands a large single-precision buffer to
+/// [`crate::recycle`] when a binary has enabled it.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Tensor<T = f32> {
+pub struct Tensor<T: Float = f32> {
     shape: Vec<usize>,
     data: Vec<T>,
+}
+
+impl<T: Float> Drop for Tensor<T> {
+    fn drop(&mut self) {
+        crate::recycle::give(&mut self.data);
+    }
 }
 
 impl<T: Float> Tensor<T> {
@@ -170,8 +177,8 @@ impl<T: Float> Tensor<T> {
     }
 
     /// Consumes the tensor, returning its buffer.
-    pub fn into_data(self) -> Vec<T> {
-        self.data
+    pub fn into_data(mut self) -> Vec<T> {
+        std::mem::take(&mut self.data)
     }
 
     /// The same elements under another shape with the same element count.
@@ -180,7 +187,7 @@ impl<T: Float> Tensor<T> {
         if n != self.data.len() {
             return Err(Error::shape("Tensor::reshape", &[&self.shape, shape], "element counts differ"));
         }
-        Ok(Tensor { shape: shape.to_vec(), data: self.data })
+        Ok(Tensor { shape: shape.to_vec(), data: self.into_data() })
     }
 
     /// Converts every element to another float type.

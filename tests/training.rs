@@ -1,6 +1,6 @@
 //! End-to-end training (issue 5) on a small generated benchmark: the validation NLL of the
 //! paper's method falls below the uniform policy's, a seed gives the same parameters whatever
-//! the thread count, a run resumes only itself (issue 14), and validation uses evaluation's β.
+//! the thread count and with recycled buffers, a run resumes only itself (issue 14), and validation uses evaluation's β.
 
 use kinirl::config::RunConfig;
 use kinirl::data::dataset::Dataset;
@@ -69,9 +69,13 @@ fn same_seed_same_parameters_whatever_the_thread_count_and_after_resume() {
             t.net.params.clone()
         })
     };
+    // The second run also reuses dropped tensors' buffers (`kinirl::recycle`, which the binaries
+    // enable), stale from its earlier steps: that may change no bit either.
+    kinirl::recycle::enable(0);
     let one = train(1, "run-t1", 4);
+    kinirl::recycle::enable(kinirl::recycle::DEFAULT_BUDGET);
     let two = train(2, "run-t2", 4);
-    assert_eq!(one, two, "parameters differ between 1 and 2 threads");
+    assert_eq!(one, two, "parameters differ between 1 and 2 threads (and without and with recycled buffers)");
     // Resuming a 2-step run to 4 steps gives the uninterrupted run's parameters.
     let _ = train(2, "run-resume", 2);
     let resumed = train(2, "run-resume", 4);

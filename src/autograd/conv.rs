@@ -30,6 +30,7 @@ use super::pad::{self, PadMode};
 use super::winograd::{Plan, WinogradTile};
 use crate::error::{Error, Result};
 use crate::gemm::{gemm, gemm_strided, Trans};
+use crate::recycle;
 use crate::simd::simd_dispatch;
 use crate::tensor::{Float, Tensor};
 use rayon::prelude::*;
@@ -273,7 +274,8 @@ simd_dispatch! {
 pub fn forward<T: Float>(x: &Tensor<T>, w: &Tensor<T>, b: Option<&Tensor<T>>, p: Conv2dParams) -> Result<Tensor<T>> {
     let g = p.check(x, w, b)?;
     let (in_len, hw_out) = (g.cin * g.h * g.w, g.ho * g.wo);
-    let mut out = vec![T::ZERO; g.n * g.cout * hw_out];
+    // Every path below writes each output element before anything reads it.
+    let mut out = recycle::take_overwritten(g.n * g.cout * hw_out);
     let tile = g.tile_rows();
     let plan = g.winograd().then(|| Plan::new(&g, w));
     let samples = out.par_chunks_mut(g.cout * hw_out).zip(x.data().par_chunks(in_len));
@@ -339,7 +341,10 @@ pub fn backward<T: Float>(
     let [need_dx, need_dw, need_db] = need;
     let (in_len, hw_out, k) = (g.cin * g.h * g.w, g.ho * g.wo, g.k());
     let tile = g.tile_rows();
-    let mut dx = vec![T::ZERO; if need_dx { g.n * in_len } else { 0 }];
+    let dx_len = if need_dx { g.n * in_len } else { 0 };
+    // The Winograd path clears each input-gradient row where it first adds into it and the
+    // plain 1 × 1 path overwrites its tiles; col2im accumulates into zeros.
+    let mut dx = if g.winograd() || g.direct() { recycle::take_overwritten(dx_len) } else { vec![T::ZERO; dx_len] };
     // Per sample: the weight gradient followed by the bias gradient.
     let part = g.cout * k + g.cout;
     let mut partial = vec![T::ZERO; g.n * part];
@@ -601,6 +606,52 @@ mod tests {
         let (x, wt, b) = (random(&[2, 17, 12, 9], 1), random(&[3, 17, 5, 5], 2), random(&[3], 3));
         assert!(!p.check(&x, &wt, Some(&b)).unwrap().winograd());
         assert_matches_oracle(&x, &wt, &b, p, 4, 1e-11);
+    }
+
+    /// Outputs and input gradients come from recycled buffers ([`crate::recycle`]): with the
+    /// pool holding NaN buffers of exactly their lengths, every path gives the bits it gives
+    /// with fresh zeros, and the paths that take a recycled buffer do take the poisoned one.
+    #[test]
+    fn recycled_buffers_never_reach_the_results() {
+        let conv3 = |dilation, pad, pad_mode, winograd| Conv2dParams {
+            kernel: 3,
+            dilation,
+            pad,
+            pad_mode,
+            relu: true,
+            winograd,
+        };
+        let cases = [
+            (conv3(2, 2, PadMode::Reflect, WinogradTile::F4x4), WINOGRAD_MIN_CIN + 1, true),
+            (conv3(5, 5, PadMode::Reflect, WinogradTile::F4x4), WINOGRAD_MIN_CIN, true),
+            (conv3(1, 1, PadMode::Zero, WinogradTile::F2x2), WINOGRAD_MIN_CIN, true),
+            (Conv2dParams { relu: true, ..Conv2dParams::plain(1, 1) }, 12, true),
+            (conv3(1, 1, PadMode::Reflect, WinogradTile::F4x4), 5, false),
+        ];
+        for (p, cin, recycled_dx) in cases {
+            let x = random(&[2, cin, 41, 40], cin as u64).cast::<f32>();
+            let (w, b) = (random(&[9, cin, p.kernel, p.kernel], 2).cast::<f32>(), random(&[9], 3).cast::<f32>());
+            let dy = random(&[2, 9, 41, 40], 4).cast::<f32>();
+            let run = || {
+                let y = forward(&x, &w, Some(&b), p).unwrap();
+                let (dx, dw, db) = backward(&x, &w, Some(&b), &y, &dy, p, [true, true, true]).unwrap();
+                [y, dx.unwrap(), dw.unwrap(), db.unwrap()]
+            };
+            let bits = |t: &[Tensor<f32>; 4]| {
+                t.iter().map(|t| t.data().iter().map(|v| v.to_bits()).collect()).collect::<Vec<Vec<u32>>>()
+            };
+            let fresh = bits(&run());
+            crate::recycle::tests::with_pool(1 << 30, || {
+                let poison: Vec<Tensor<f32>> =
+                    [dy.len(), x.len()].iter().map(|&n| Tensor::full(&[n], f32::NAN)).collect();
+                let at: Vec<*const f32> = poison.iter().map(|t| t.data().as_ptr()).collect();
+                drop(poison);
+                let got = run();
+                assert!(bits(&got) == fresh, "{p:?}: a recycled value reached the results");
+                assert_eq!(got[0].data().as_ptr(), at[0], "the output took the poisoned buffer {p:?}");
+                assert_eq!(got[1].data().as_ptr() == at[1], recycled_dx, "{p:?}");
+            });
+        }
     }
 
     #[test]

@@ -131,7 +131,7 @@ pub struct Fault {
     pub factor: f64,
 }
 
-struct Node<T> {
+struct Node<T: Float> {
     op: Op,
     value: Tensor<T>,
     label: String,
@@ -151,7 +151,7 @@ impl<T: Float> Default for Tape<T> {
 }
 
 /// Gradients of one backward sweep, keyed by node.
-pub struct Grads<T> {
+pub struct Grads<T: Float> {
     grads: Vec<Option<Tensor<T>>>,
 }
 

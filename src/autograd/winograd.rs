@@ -483,8 +483,9 @@ pub(super) struct Plan<T> {
     y: Axis,
     x: Axis,
     u: Vec<T>,
-    /// `(split row, source row)` of every padded input row that has a source.
-    in_rows: Vec<(usize, usize)>,
+    /// `(split row, source row, first)` of every padded input row that has a source; `first`
+    /// marks the first padded row of each source row.
+    in_rows: Vec<(usize, usize, bool)>,
     /// `(padded column, source column)` of the padding columns that have a source (the
     /// interior column `p` has source `p − pad`).
     edge_cols: Vec<(usize, usize)>,
@@ -532,17 +533,17 @@ impl<T: Float> Plan<T> {
             cout * cin,
             1,
         );
-        let sources = |len: usize, part: usize, n: usize| -> Vec<(usize, usize)> {
-            (0..len + 2 * g.p.pad)
-                .filter_map(|p| pad::source(p, g.p.pad, n, g.p.pad_mode).map(|s| (split(p, d, S::M, part), s)))
-                .collect()
-        };
+        let mut seen = vec![false; g.h];
+        let in_rows = (0..g.h + 2 * g.p.pad)
+            .filter_map(|p| pad::source(p, g.p.pad, g.h, g.p.pad_mode).map(|s| (split(p, d, S::M, y.part), s)))
+            .map(|(ry, sy)| (ry, sy, !std::mem::replace(&mut seen[sy], true)))
+            .collect();
         Plan {
             g: *g,
             y,
             x,
             u,
-            in_rows: sources(g.h, y.part, g.h),
+            in_rows,
             edge_cols: (0..g.w + 2 * g.p.pad)
                 .filter(|p| !(g.p.pad..g.p.pad + g.w).contains(p))
                 .filter_map(|p| pad::source(p, g.p.pad, g.w, g.p.pad_mode).map(|s| (p, s)))
@@ -595,7 +596,7 @@ impl<T: Float> Plan<T> {
         padded.fill(T::ZERO);
         for ci in 0..g.cin {
             let src = &xs[ci * g.h * g.w..(ci + 1) * g.h * g.w];
-            for &(ry, sy) in &self.in_rows {
+            for &(ry, sy, _) in &self.in_rows {
                 let row = &src[sy * g.w..(sy + 1) * g.w];
                 padded[pad..pad + g.w].copy_from_slice(row);
                 self.edge_cols.iter().for_each(|&(p, sx)| padded[p] = row[sx]);
@@ -605,8 +606,9 @@ impl<T: Float> Plan<T> {
         }
     }
 
-    /// Adds the gradient of the split padded input back into one sample's input gradient, each
-    /// cell's terms in the order of their padded columns; `padded` holds one padded row.
+    /// Sums the gradient of the split padded input into one sample's input gradient `dx`, each
+    /// cell's terms in the order of their padded rows and columns; `padded` holds one padded
+    /// row. `dx` may hold anything: each row is cleared before its first term.
     fn fold_input(&self, dq: &mut [T], dx: &mut [T], padded: &mut [T]) {
         let g = &self.g;
         let (rows, cols) = self.input_dims();
@@ -614,10 +616,13 @@ impl<T: Float> Plan<T> {
         let (left, right) = self.edge_cols.split_at(self.edge_cols.partition_point(|&(p, _)| p < pad));
         for ci in 0..g.cin {
             let plane = &mut dx[ci * g.h * g.w..(ci + 1) * g.h * g.w];
-            for &(ry, sy) in &self.in_rows {
+            for &(ry, sy, first) in &self.in_rows {
                 let src = &mut dq[(ci * rows + ry) * cols..][..cols];
                 resplit::<T, false>(padded, self.x.d, self.x.m, self.x.part, src);
                 let row = &mut plane[sy * g.w..(sy + 1) * g.w];
+                if first {
+                    row.fill(T::ZERO);
+                }
                 left.iter().for_each(|&(p, sx)| row[sx] += padded[p]);
                 super::conv::add(row, &padded[pad..pad + g.w]);
                 right.iter().for_each(|&(p, sx)| row[sx] += padded[p]);
@@ -695,7 +700,7 @@ impl<T: Float> Plan<T> {
     }
 
     /// One sample's backward pass: writes `dW` (standard layout) into `dws` when `need_dw`,
-    /// adds `db` into `dbs`, and adds `dx` into `dxs` when asked.
+    /// adds `db` into `dbs`, and writes `dx` into `dxs` when asked.
     #[allow(clippy::too_many_arguments)]
     pub(super) fn backward(
         &self,
