@@ -42,14 +42,23 @@ pub fn available() -> Vec<Level> {
     [Level::Scalar, Level::Avx2, Level::Avx512].into_iter().filter(|&l| l <= widest).collect()
 }
 
+/// [`widest`] (`Level as u8 + 1`) once detected, or 0: kernels dispatch per row of a map, too
+/// often to ask the CPU's feature flags each time.
+static DETECTED: AtomicU8 = AtomicU8::new(0);
+
 /// The variant the kernels run: the one [`with_level`] forces, else the widest available.
 pub fn level() -> Level {
-    match FORCED.load(Ordering::Relaxed) {
-        1 => Level::Scalar,
-        2 => Level::Avx2,
-        3 => Level::Avx512,
-        _ => widest(),
-    }
+    let from = |code: u8| match code {
+        1 => Some(Level::Scalar),
+        2 => Some(Level::Avx2),
+        3 => Some(Level::Avx512),
+        _ => None,
+    };
+    from(FORCED.load(Ordering::Relaxed)).or_else(|| from(DETECTED.load(Ordering::Relaxed))).unwrap_or_else(|| {
+        let widest = widest();
+        DETECTED.store(widest as u8 + 1, Ordering::Relaxed);
+        widest
+    })
 }
 
 /// Runs `f` with every kernel — on every thread, rayon's workers included — forced to `level`,
