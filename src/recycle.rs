@@ -35,6 +35,9 @@ struct Pool {
     /// Free buffers, most recently dropped last.
     free: VecDeque<Vec<f32>>,
     held: usize,
+    /// The lengths [`take_overwritten`] has been asked for: only those are kept, so that
+    /// buffers of other lengths return to the allocator and its other users.
+    wanted: Vec<usize>,
     /// This thread's own budget instead of [`BUDGET`] (tests, which share the global one).
     budget: Option<usize>,
 }
@@ -54,9 +57,9 @@ pub fn held() -> usize {
     POOL.with(|p| p.borrow().held)
 }
 
-/// Keeps `v`'s buffer (emptying `v`) if it is single precision, large enough and fits this
-/// thread's budget, freeing the least recently dropped buffers to make room (so that sizes no
-/// kernel asks for do not crowd out those that are); called when a tensor is dropped.
+/// Keeps `v`'s buffer (emptying `v`) if it is single precision, of a length asked for before,
+/// large enough and within this thread's budget, freeing the least recently dropped buffers
+/// to make room; called when a tensor is dropped.
 pub(crate) fn give<T: Float>(v: &mut Vec<T>) {
     let bytes = std::mem::size_of_val(v.as_slice());
     if bytes < MIN_BYTES {
@@ -67,7 +70,7 @@ pub(crate) fn give<T: Float>(v: &mut Vec<T>) {
     let _ = POOL.try_with(|p| {
         let mut p = p.borrow_mut();
         let budget = p.budget.unwrap_or_else(|| BUDGET.load(Ordering::Relaxed));
-        if bytes > budget {
+        if bytes > budget || !p.wanted.contains(&v.len()) {
             return;
         }
         while p.held + bytes > budget {
@@ -87,6 +90,9 @@ pub(crate) fn take_overwritten<T: Float>(n: usize) -> Vec<T> {
         *slot = POOL
             .try_with(|p| {
                 let mut p = p.borrow_mut();
+                if !p.wanted.contains(&n) {
+                    p.wanted.push(n);
+                }
                 let at = p.free.iter().rposition(|v| v.len() == n)?;
                 let v = p.free.remove(at)?;
                 p.held -= std::mem::size_of_val(v.as_slice());
@@ -112,30 +118,46 @@ pub(crate) mod tests {
         fresh(0);
     }
 
+    /// Puts a NaN buffer of each length in this thread's pool, next to be taken; returns their
+    /// addresses.
+    pub(crate) fn poison(lens: &[usize]) -> Vec<*const f32> {
+        lens.iter()
+            .map(|&n| {
+                let mut v = take_overwritten::<f32>(n);
+                v.fill(f32::NAN);
+                let t = Tensor::from_vec(&[n], v).unwrap();
+                t.data().as_ptr()
+            })
+            .collect()
+    }
+
     #[test]
     fn dropped_tensors_come_back_by_length_within_the_budget() {
         let n = MIN_BYTES; // 4·n bytes
         with_pool(1 << 30, || {
             drop(Tensor::<f32>::full(&[n], 7.0));
-            assert_eq!(held(), 4 * n);
-            let other = take_overwritten::<f32>(n + 1);
-            assert!(other.iter().all(|&v| v == 0.0), "another length gets fresh zeros");
+            assert_eq!(held(), 0, "a length not asked for before is not kept");
+            let fresh = take_overwritten::<f32>(n);
+            assert!(fresh.iter().all(|&v| v == 0.0), "an empty pool gives zeros");
+            drop(Tensor::from_vec(&[n], fresh).unwrap());
+            assert_eq!(held(), 4 * n, "a length asked for is kept");
+            drop(Tensor::<f32>::full(&[n], 7.0));
             let v = take_overwritten::<f32>(n);
-            assert_eq!((v.len(), v[0], held()), (n, 7.0, 0));
+            assert_eq!((v.len(), v[0], held()), (n, 7.0, 4 * n), "the newest buffer comes first");
             // Small and double-precision buffers are not kept.
             drop(Tensor::<f32>::zeros(&[16]));
             drop(Tensor::<f64>::zeros(&[n]));
-            assert_eq!(held(), 0);
-            drop(Tensor::from_vec(&[n + 1], other).unwrap());
-            assert_eq!(held(), 4 * (n + 1));
+            assert_eq!(held(), 4 * n);
         });
         with_pool(4 * n, || {
-            drop(Tensor::<f32>::full(&[n], 1.0));
+            drop(Tensor::from_vec(&[n], take_overwritten::<f32>(n)).unwrap());
             drop(Tensor::<f32>::full(&[n], 2.0));
-            assert_eq!(held(), 4 * n, "the budget caps what is held");
-            assert_eq!(take_overwritten::<f32>(n)[0], 2.0, "the newest buffer stays");
-            drop(Tensor::<f32>::zeros(&[2 * n]));
-            assert_eq!(held(), 0, "a buffer over the budget is not kept");
+            assert_eq!(held(), 4 * n, "the budget caps what is held, the oldest buffer going first");
+            let newest = take_overwritten::<f32>(n);
+            assert_eq!(newest[0], 2.0);
+            drop(Tensor::from_vec(&[n], newest).unwrap());
+            drop(Tensor::from_vec(&[2 * n], take_overwritten::<f32>(2 * n)).unwrap());
+            assert_eq!(held(), 4 * n, "a buffer over the budget is not kept");
         });
     }
 }

@@ -6,6 +6,7 @@
 //! code runs in `f32` (training, inference) and in `f64` (gradient checks).
 
 use crate::error::{Error, Result};
+use crate::recycle;
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
 
@@ -92,8 +93,9 @@ impl_float!(f32, "f32");
 impl_float!(f64, "f64");
 
 /// A dense row-major tensor. Dropping one hands a large single-precision buffer to
-/// [`crate::recycle`] when a binary has enabled it.
-#[derive(Clone, Debug, PartialEq)]
+/// [`crate::recycle`] when a binary has enabled it, and the operations below that write every
+/// element of a new tensor take their buffer from there.
+#[derive(Debug, PartialEq)]
 pub struct Tensor<T: Float = f32> {
     shape: Vec<usize>,
     data: Vec<T>,
@@ -101,8 +103,21 @@ pub struct Tensor<T: Float = f32> {
 
 impl<T: Float> Drop for Tensor<T> {
     fn drop(&mut self) {
-        crate::recycle::give(&mut self.data);
+        recycle::give(&mut self.data);
     }
+}
+
+impl<T: Float> Clone for Tensor<T> {
+    fn clone(&self) -> Self {
+        Tensor { shape: self.shape.clone(), data: written(self.len(), |d| d.copy_from_slice(&self.data)) }
+    }
+}
+
+/// A buffer of `n` elements, every one of which `fill` writes.
+fn written<T: Float>(n: usize, fill: impl FnOnce(&mut [T])) -> Vec<T> {
+    let mut data = recycle::take_overwritten(n);
+    fill(&mut data);
+    data
 }
 
 impl<T: Float> Tensor<T> {
@@ -139,14 +154,15 @@ impl<T: Float> Tensor<T> {
         let mut items = items.into_iter().peekable();
         let first = items.peek().ok_or_else(|| Error::shape("Tensor::stack", &[], "nothing to stack"))?;
         let shape = first.shape.clone();
-        let mut data = Vec::new();
-        let mut n = 0;
-        for t in items {
+        let items: Vec<&Tensor<T>> = items.collect();
+        for t in &items {
             t.expect_shape("Tensor::stack", &shape)?;
-            data.extend_from_slice(&t.data);
-            n += 1;
         }
-        let mut stacked = vec![n];
+        let each = items[0].len();
+        let data = written(items.len() * each, |d| {
+            d.chunks_exact_mut(each.max(1)).zip(&items).for_each(|(d, t)| d.copy_from_slice(&t.data))
+        });
+        let mut stacked = vec![items.len()];
         stacked.extend(shape);
         Tensor::from_vec(&stacked, data)
     }
@@ -233,7 +249,8 @@ impl<T: Float> Tensor<T> {
 
     /// `f(x)` element-wise.
     pub fn map(&self, f: impl Fn(T) -> T) -> Tensor<T> {
-        Tensor { shape: self.shape.clone(), data: self.data.iter().map(|&x| f(x)).collect() }
+        let data = written(self.len(), |d| d.iter_mut().zip(&self.data).for_each(|(d, &x)| *d = f(x)));
+        Tensor { shape: self.shape.clone(), data }
     }
 
     /// `f(a, b)` element-wise over two tensors of one shape; a shape error naming `op` otherwise.
@@ -241,7 +258,8 @@ impl<T: Float> Tensor<T> {
         if self.shape != other.shape {
             return Err(Error::shape(op, &[&self.shape, &other.shape], "operands must have the same shape"));
         }
-        let data = self.data.iter().zip(&other.data).map(|(&a, &b)| f(a, b)).collect();
+        let pairs = self.data.iter().zip(&other.data);
+        let data = written(self.len(), |d| d.iter_mut().zip(pairs).for_each(|(d, (&a, &b))| *d = f(a, b)));
         Ok(Tensor { shape: self.shape.clone(), data })
     }
 
@@ -249,12 +267,12 @@ impl<T: Float> Tensor<T> {
     /// (`[C]`); a shape error naming `op` otherwise.
     pub fn map_channels(&self, per: &Tensor<T>, op: &'static str, f: impl Fn(T, T) -> T) -> Result<Tensor<T>> {
         let [_, c, h, w] = self.channel_operand(per, op)?;
-        let mut data = self.data.clone();
-        for (i, plane) in data.chunks_mut(h * w).enumerate() {
+        let mut out = self.clone();
+        for (i, plane) in out.data.chunks_mut(h * w).enumerate() {
             let p = per.data[i % c];
             plane.iter_mut().for_each(|v| *v = f(*v, p));
         }
-        Ok(Tensor { shape: self.shape.clone(), data })
+        Ok(out)
     }
 
     /// Checks that `per` is a `[C]` vector for this NCHW tensor; returns the four dimensions.
@@ -292,10 +310,11 @@ impl<T: Float> Tensor<T> {
             ));
         }
         let hw = h * w;
-        let mut data = Vec::with_capacity(n * len * hw);
-        for s in 0..n {
-            data.extend_from_slice(&self.data[(s * c + start) * hw..(s * c + start + len) * hw]);
-        }
+        let data = written(n * len * hw, |d| {
+            for (s, d) in d.chunks_exact_mut(len * hw).enumerate() {
+                d.copy_from_slice(&self.data[(s * c + start) * hw..(s * c + start + len) * hw]);
+            }
+        });
         Tensor::from_vec(&[n, len, h, w], data)
     }
 
@@ -313,13 +332,16 @@ impl<T: Float> Tensor<T> {
             }
             total_c += tc;
         }
-        let mut data = Vec::with_capacity(n * total_c * h * w);
-        for s in 0..n {
-            for t in items {
-                let len = t.shape[1] * h * w;
-                data.extend_from_slice(&t.data[s * len..(s + 1) * len]);
+        let data = written(n * total_c * h * w, |d| {
+            let mut at = 0;
+            for s in 0..n {
+                for t in items {
+                    let len = t.shape[1] * h * w;
+                    d[at..at + len].copy_from_slice(&t.data[s * len..(s + 1) * len]);
+                    at += len;
+                }
             }
-        }
+        });
         Tensor::from_vec(&[n, total_c, h, w], data)
     }
 

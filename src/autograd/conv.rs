@@ -642,10 +642,7 @@ mod tests {
             };
             let fresh = bits(&run());
             crate::recycle::tests::with_pool(1 << 30, || {
-                let poison: Vec<Tensor<f32>> =
-                    [dy.len(), x.len()].iter().map(|&n| Tensor::full(&[n], f32::NAN)).collect();
-                let at: Vec<*const f32> = poison.iter().map(|t| t.data().as_ptr()).collect();
-                drop(poison);
+                let at = crate::recycle::tests::poison(&[dy.len(), x.len()]);
                 let got = run();
                 assert!(bits(&got) == fresh, "{p:?}: a recycled value reached the results");
                 assert_eq!(got[0].data().as_ptr(), at[0], "the output took the poisoned buffer {p:?}");
