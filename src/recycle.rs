@@ -86,7 +86,8 @@ pub(crate) fn give<T: Float>(v: &mut Vec<T>) {
 /// or zeros): for a kernel that writes every element before anything reads it.
 pub(crate) fn take_overwritten<T: Float>(n: usize) -> Vec<T> {
     let mut out: Option<Vec<T>> = None;
-    if let Some(slot) = (&mut out as &mut dyn Any).downcast_mut::<Option<Vec<f32>>>() {
+    let keepable = n * std::mem::size_of::<T>() >= MIN_BYTES;
+    if let Some(slot) = (&mut out as &mut dyn Any).downcast_mut::<Option<Vec<f32>>>().filter(|_| keepable) {
         *slot = POOL
             .try_with(|p| {
                 let mut p = p.borrow_mut();
