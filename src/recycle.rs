@@ -52,11 +52,6 @@ pub fn enable(bytes_per_thread: usize) {
     BUDGET.store(bytes_per_thread, Ordering::Relaxed);
 }
 
-/// Bytes this thread's pool holds.
-pub fn held() -> usize {
-    POOL.with(|p| p.borrow().held)
-}
-
 /// Keeps `v`'s buffer (emptying `v`) if it is single precision, of a length asked for before,
 /// large enough and within this thread's budget, freeing the least recently dropped buffers
 /// to make room; called when a tensor is dropped.
@@ -109,6 +104,11 @@ pub(crate) fn take_overwritten<T: Float>(n: usize) -> Vec<T> {
 pub(crate) mod tests {
     use super::*;
     use crate::tensor::Tensor;
+
+    /// Bytes this thread's pool holds.
+    fn held() -> usize {
+        POOL.with(|p| p.borrow().held)
+    }
 
     /// Runs `f` with an empty pool of `budget` bytes on this thread, then empties and turns it
     /// off again.

@@ -7,7 +7,7 @@
 
 use crate::error::{Error, Result};
 use std::sync::atomic::{AtomicU8, Ordering};
-use std::sync::Mutex;
+use std::sync::{Mutex, OnceLock};
 
 /// A variant of the kernels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -42,23 +42,18 @@ pub fn available() -> Vec<Level> {
     [Level::Scalar, Level::Avx2, Level::Avx512].into_iter().filter(|&l| l <= widest).collect()
 }
 
-/// [`widest`] (`Level as u8 + 1`) once detected, or 0: kernels dispatch per row of a map, too
-/// often to ask the CPU's feature flags each time.
-static DETECTED: AtomicU8 = AtomicU8::new(0);
+/// [`widest`], detected once: kernels dispatch per row of a map, too often to ask the CPU's
+/// feature flags each time.
+static DETECTED: OnceLock<Level> = OnceLock::new();
 
 /// The variant the kernels run: the one [`with_level`] forces, else the widest available.
 pub fn level() -> Level {
-    let from = |code: u8| match code {
-        1 => Some(Level::Scalar),
-        2 => Some(Level::Avx2),
-        3 => Some(Level::Avx512),
-        _ => None,
-    };
-    from(FORCED.load(Ordering::Relaxed)).or_else(|| from(DETECTED.load(Ordering::Relaxed))).unwrap_or_else(|| {
-        let widest = widest();
-        DETECTED.store(widest as u8 + 1, Ordering::Relaxed);
-        widest
-    })
+    match FORCED.load(Ordering::Relaxed) {
+        1 => Level::Scalar,
+        2 => Level::Avx2,
+        3 => Level::Avx512,
+        _ => *DETECTED.get_or_init(widest),
+    }
 }
 
 /// Runs `f` with every kernel — on every thread, rayon's workers included — forced to `level`,
