@@ -257,6 +257,10 @@ pub struct SceneInfo {
     /// written before the option existed.
     #[serde(default)]
     pub worn_line_shade: f64,
+    /// Darkening of the trail surface's stains (`sensor.trail_stains`); 0 in manifests
+    /// written before the option existed.
+    #[serde(default)]
+    pub trail_stains: f64,
     /// Routes driven.
     pub routes: usize,
     /// Routes truncated because they entered an obstacle or left the scene.
@@ -326,7 +330,7 @@ mod tests {
         assert_eq!(serde_json::to_value(&info).unwrap()["trail_brightness"], 1.0);
         assert_eq!((info.trail_dirt, serde_json::to_value(&info).unwrap()["trail_dirt"].as_f64()), (0.0, Some(0.0)));
         assert_eq!((info.canopy_shade, info.verge_inside), (0.0, 0.0));
-        assert_eq!((info.worn_line_depth_m, info.worn_line_shade), (0.0, 0.0));
+        assert_eq!((info.worn_line_depth_m, info.worn_line_shade, info.trail_stains), (0.0, 0.0, 0.0));
         // Any other field missing, or one it does not know, is still an error.
         assert!(serde_json::from_str::<SceneInfo>(&old.replace(r#""routes": 12, "#, "")).is_err());
         assert!(serde_json::from_str::<SceneInfo>(&old.replace(r#""scene": 3"#, r#""scene": 3, "x": 1"#)).is_err());

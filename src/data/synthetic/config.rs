@@ -513,6 +513,18 @@ pub struct SensorConfig {
     pub worn_line_shade: Span,
     /// Width of a worn line (one vehicle's track), m. Default 2.
     pub worn_line_width_m: f64,
+    /// Per-scene darkening of the trail surface's stains (wet ground, darker soil, leaf
+    /// litter: every colour channel at a stain's centre), drawn uniformly. The stains are
+    /// patches of gradient noise of [`SensorConfig::trail_stain_wavelength_m`] on the trail's
+    /// colour alone: the ground under them is as smooth and costs as little as the rest of the
+    /// trail, and drivers cross them as they cross the rest, so that a trail's brightness
+    /// varies where its drivability does not. Default [0, 0] (off): with [0, 0.5] the judge
+    /// was unchanged and demo_input's transfer better on the benchmarks of seeds 0 and 33, but
+    /// the narrow trail's no better than the seeds' spread there and worse on seed 7's, and
+    /// our models still turn towards its band's bright middle (README, Realism).
+    pub trail_stains: Span,
+    /// Wavelength of the trail stains' noise, m. Default 4.
+    pub trail_stain_wavelength_m: f64,
 }
 
 impl Default for SensorConfig {
@@ -541,6 +553,8 @@ impl Default for SensorConfig {
             worn_line_depth_m: [0.0, 0.0],
             worn_line_shade: [0.0, 0.0],
             worn_line_width_m: 2.0,
+            trail_stains: [0.0, 0.0],
+            trail_stain_wavelength_m: 4.0,
         }
     }
 }
@@ -1080,13 +1094,17 @@ impl GeneratorConfig {
                 && span_ok(e.worn_line_depth_m, 0.0, 1.0)
                 && span_ok(e.worn_line_shade, 0.0, 1.0)
                 && e.worn_line_width_m > 0.0
-                && e.worn_line_width_m <= 10.0,
+                && e.worn_line_width_m <= 10.0
+                && span_ok(e.trail_stains, 0.0, 1.0)
+                && e.trail_stain_wavelength_m > 0.0
+                && e.trail_stain_wavelength_m <= 100.0,
             "sensor",
             "noise levels ≥ 0, clip > 0, brightness and vegetation_brightness in [0, 4], \
              colour_blur_m and verge_m in [0, 10] m (verge > 0), variance_coherence in [0, 1], \
              trail_roughness in [0.001, 1000], trail_brightness in [0.05, 4], trail_dirt, \
-             canopy_shade, verge_inside, worn_line_shade and worn_line_depth_m (m) in [0, 1], \
-             canopy_radius_m and worn_line_width_m in (0, 10] m",
+             canopy_shade, verge_inside, worn_line_shade, worn_line_depth_m (m) and trail_stains \
+             in [0, 1], canopy_radius_m and worn_line_width_m in (0, 10] m, \
+             trail_stain_wavelength_m in (0, 100] m",
         )?;
         check(
             e.verge_m[1] <= self.cover.shoulder_m + 1.0,

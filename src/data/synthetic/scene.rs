@@ -145,6 +145,7 @@ impl World {
             verge_inside: draw(&mut rng, config.sensor.verge_inside),
             worn_line_depth: draw(&mut rng, config.sensor.worn_line_depth_m),
             worn_line_shade: draw(&mut rng, config.sensor.worn_line_shade),
+            stains: draw(&mut rng, config.sensor.trail_stains),
         };
         let features = FeatureMap::measure(
             &mut stream(seed, "sensor", s),
@@ -324,6 +325,7 @@ pub fn run(config: &GeneratorConfig, seed: u64, scene: usize) -> Result<SceneRun
         verge_inside: world.features.surface.verge_inside,
         worn_line_depth_m: world.features.surface.worn_line_depth,
         worn_line_shade: world.features.surface.worn_line_shade,
+        trail_stains: world.features.surface.stains,
         routes: routes.len(),
         truncated_routes: truncated,
         samples: samples.len(),

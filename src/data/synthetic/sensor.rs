@@ -23,7 +23,9 @@
 //!   a per-cell `luminance` texture, and on the ground (not on the tall cover itself)
 //!   darkened by the scene's [`SensorConfig::canopy_shade`] times the share of tall cover
 //!   around it (the shade of a trail through woodland) and on a worn line by the scene's
-//!   [`SensorConfig::worn_line_shade`] times `w`; within [`SensorConfig::verge_m`] of a
+//!   [`SensorConfig::worn_line_shade`] times `w`, and the trail's colour (wherever it shows)
+//!   by the scene's [`SensorConfig::trail_stains`] under patches of gradient noise (wet or
+//!   darker ground, as smooth as the rest); within [`SensorConfig::verge_m`] of a
 //!   trail's edge it fades from the trail's colour into the neighbouring class's (the worn
 //!   verge; a per-scene share [`SensorConfig::verge_inside`] of it on the trail's surface,
 //!   fading into the shoulder's short grass), and on a worn track across a clearing it is
@@ -108,6 +110,8 @@ pub struct TrailSurface {
     pub worn_line_depth: f64,
     /// Darkening of the worn lines ([`SensorConfig::worn_line_shade`]).
     pub worn_line_shade: f64,
+    /// Darkening of the trail surface's stains ([`SensorConfig::trail_stains`]).
+    pub stains: f64,
 }
 
 impl Default for TrailSurface {
@@ -121,6 +125,7 @@ impl Default for TrailSurface {
             verge_inside: 0.0,
             worn_line_depth: 0.0,
             worn_line_shade: 0.0,
+            stains: 0.0,
         }
     }
 }
@@ -165,6 +170,8 @@ impl FeatureMap {
         let canopy = if surface.shade > 0.0 { canopy(cover, config.canopy_radius_m) } else { vec![0.0; n] };
         let mut channels: [Vec<f32>; CHANNELS] = std::array::from_fn(|_| Vec::with_capacity(n));
         let mut colours: [Vec<f64>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
+        // Each cell's weight of the trail's colour in its own (for the stains).
+        let mut trail_share = Vec::with_capacity(n);
         for (k, &coherent) in coherent.iter().enumerate() {
             let (i, j) = (k / side, k % side);
             let class = cover.class[k];
@@ -202,9 +209,22 @@ impl FeatureMap {
             let verge = verge.min(1.0 - wear);
             channels[0].push(height as f32);
             channels[1].push(variance as f32);
+            trail_share.push((1.0 - verge) * shade);
             for c in 0..3 {
                 let colour = trail_rgb[c] + verge * (own[c] - trail_rgb[c]);
                 colours[c].push(colour * shade);
+            }
+        }
+        if surface.stains > 0.0 {
+            // Stains darken the trail's colour wherever it shows (on the trail, its verge and
+            // the worn tracks), in full where the noise exceeds one half. Drawn after every
+            // height and variance, so that those do not move with them.
+            let noise = Noise2::new(rng, side as f64, config.trail_stain_wavelength_m);
+            for (k, share) in trail_share.iter().enumerate() {
+                let u = (2.0 * noise.at((k / side) as f64 + 0.5, (k % side) as f64 + 0.5)).clamp(0.0, 1.0);
+                for (c, plane) in colours.iter_mut().enumerate() {
+                    plane[k] -= surface.stains * u * share * trail_rgb[c];
+                }
             }
         }
         for (c, plane) in colours.iter().enumerate() {
@@ -495,5 +515,35 @@ mod tests {
         assert!(open > 0.97, "open ground {open}");
         assert!((0.75..0.9).contains(&edge), "beside tall cover {edge}");
         assert!(under < edge - 0.01, "under tall cover {under} against beside it {edge}");
+    }
+
+    #[test]
+    fn trail_stains_darken_the_trail_colour_alone() {
+        let side = 120;
+        let (c, terrain, cover) = scene(4, side, 0.4);
+        let measure = |stains| {
+            let surface = TrailSurface { stains, ..Default::default() };
+            FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
+        };
+        let (plain, stained) = (measure(0.0), measure(0.5));
+        assert_eq!(plain.channels[..2], stained.channels[..2], "height and variance do not depend on the stains");
+        // Mean stained / plain green over the cells `pick` selects, and the darkest of them.
+        let ratios = |pick: &dyn Fn(usize) -> bool| {
+            let r: Vec<f64> = (0..side * side)
+                .filter(|&k| pick(k))
+                .map(|k| f64::from(stained.channels[3][k] / plain.channels[3][k]))
+                .collect();
+            assert!(r.len() > 200, "{} cells", r.len());
+            (r.iter().sum::<f64>() / r.len() as f64, r.iter().copied().fold(f64::INFINITY, f64::min))
+        };
+        // 1 − 0.5 under a full stain (where the noise exceeds one half) before the blur, 1
+        // where the noise is below zero.
+        let (trail, darkest) = ratios(&|k| cover.class[k] == Cover::Trail && cover.trail_edge_m[k] < -1.0);
+        assert!(trail < 0.92 && darkest < 0.65, "trail: mean {trail}, darkest {darkest}");
+        // Far from the trails (as far as the distance is tracked) the colours differ only by
+        // the noise drawn after the stains.
+        let reach = c.cover.shoulder_m + c.cover.edge_band_m + 1.0;
+        let (far, _) = ratios(&|k| cover.trail_edge_m[k] >= reach);
+        assert!((far - 1.0).abs() < 0.01, "away from trails {far}");
     }
 }
