@@ -514,14 +514,15 @@ pub struct SensorConfig {
     /// Width of a worn line (one vehicle's track), m. Default 2.
     pub worn_line_width_m: f64,
     /// Per-scene darkening of the trail surface's stains (wet ground, darker soil, leaf
-    /// litter: every colour channel at a stain's centre), drawn uniformly. The stains are
-    /// patches of gradient noise of [`SensorConfig::trail_stain_wavelength_m`] on the trail's
-    /// colour alone: the ground under them is as smooth and costs as little as the rest of the
-    /// trail, and drivers cross them as they cross the rest, so that a trail's brightness
-    /// varies where its drivability does not. Default [0, 0] (off): with [0, 0.5] the judge
-    /// was unchanged and demo_input's transfer better on the benchmarks of seeds 0 and 33, but
-    /// the narrow trail's no better than the seeds' spread there and worse on seed 7's, and
-    /// our models still turn towards its band's bright middle (README, Realism).
+    /// litter: every colour channel, in full where the stain noise exceeds one half), drawn
+    /// uniformly. The stains are patches of gradient noise of
+    /// [`SensorConfig::trail_stain_wavelength_m`] on the trail's colour alone: the ground
+    /// under them is as smooth and costs as little as the rest of the trail, and drivers cross
+    /// them as they cross the rest, so that a trail's brightness varies where its drivability
+    /// does not. Default [0, 0] (off): with [0, 0.5] the judge was unchanged and demo_input's
+    /// transfer better on the benchmarks of seeds 0 and 33, but the narrow trail's no better
+    /// than the seeds' spread there and worse on seed 7's, and our models still turn towards
+    /// its band's bright middle (README, Realism).
     pub trail_stains: Span,
     /// Wavelength of the trail stains' noise, m. Default 4.
     pub trail_stain_wavelength_m: f64,

@@ -520,30 +520,35 @@ mod tests {
     #[test]
     fn trail_stains_darken_the_trail_colour_alone() {
         let side = 120;
-        let (c, terrain, cover) = scene(4, side, 0.4);
+        let (mut c, terrain, cover) = scene(4, side, 0.4);
+        // Without the colour noise (drawn after the stains) and the blur, each cell's colour is
+        // its own: the stains' effect alone.
+        (c.sensor.colour_noise, c.sensor.colour_blur_m) = (0.0, [0.0, 0.0]);
         let measure = |stains| {
             let surface = TrailSurface { stains, ..Default::default() };
             FeatureMap::measure(&mut stream(4, "sensor", 0), &terrain, &cover, &c.classes, &c.sensor, surface)
         };
         let (plain, stained) = (measure(0.0), measure(0.5));
         assert_eq!(plain.channels[..2], stained.channels[..2], "height and variance do not depend on the stains");
-        // Mean stained / plain green over the cells `pick` selects, and the darkest of them.
-        let ratios = |pick: &dyn Fn(usize) -> bool| {
-            let r: Vec<f64> = (0..side * side)
-                .filter(|&k| pick(k))
-                .map(|k| f64::from(stained.channels[3][k] / plain.channels[3][k]))
-                .collect();
-            assert!(r.len() > 200, "{} cells", r.len());
-            (r.iter().sum::<f64>() / r.len() as f64, r.iter().copied().fold(f64::INFINITY, f64::min))
-        };
-        // 1 − 0.5 under a full stain (where the noise exceeds one half) before the blur, 1
-        // where the noise is below zero.
-        let (trail, darkest) = ratios(&|k| cover.class[k] == Cover::Trail && cover.trail_edge_m[k] < -1.0);
-        assert!(trail < 0.92 && darkest < 0.65, "trail: mean {trail}, darkest {darkest}");
-        // Far from the trails (as far as the distance is tracked) the colours differ only by
-        // the noise drawn after the stains.
-        let reach = c.cover.shoulder_m + c.cover.edge_band_m + 1.0;
-        let (far, _) = ratios(&|k| cover.trail_edge_m[k] >= reach);
-        assert!((far - 1.0).abs() < 0.01, "away from trails {far}");
+        let mut trail = Vec::new();
+        for k in 0..side * side {
+            for ch in 2..5 {
+                let (a, b) = (plain.channels[ch][k], stained.channels[ch][k]);
+                assert!(b <= a, "cell {k}, channel {ch}: stained {b} > plain {a}");
+                // Beyond the widest verge, off the worn tracks, no cell shows the trail's colour.
+                if cover.trail_edge_m[k] >= c.sensor.verge_m[1] && cover.wear[k] == 0.0 {
+                    assert_eq!(a, b, "cell {k}, channel {ch}, {} m from a trail", cover.trail_edge_m[k]);
+                }
+            }
+            if cover.trail_edge_m[k] < 0.0 {
+                trail.push(f64::from(stained.channels[3][k] / plain.channels[3][k]));
+            }
+        }
+        // On the trail (the verge lies outside it) 1 − 0.5 under a full stain, where the noise
+        // exceeds one half, and 1 where it is below zero.
+        let (lo, hi) = trail.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &r| (lo.min(r), hi.max(r)));
+        let mean = trail.iter().sum::<f64>() / trail.len() as f64;
+        assert!(trail.len() > 500, "{} trail cells", trail.len());
+        assert!((0.499..0.51).contains(&lo) && hi > 0.999 && mean < 0.9, "trail: {lo}–{hi}, mean {mean}");
     }
 }
