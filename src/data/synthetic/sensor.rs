@@ -170,8 +170,8 @@ impl FeatureMap {
         let canopy = if surface.shade > 0.0 { canopy(cover, config.canopy_radius_m) } else { vec![0.0; n] };
         let mut channels: [Vec<f32>; CHANNELS] = std::array::from_fn(|_| Vec::with_capacity(n));
         let mut colours: [Vec<f64>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
-        // Each cell's weight of the trail's colour in its own (for the stains).
-        let mut trail_share = Vec::with_capacity(n);
+        // Each cell's weight of the trail's colour in its own, for a scene with stains.
+        let mut trail_share = (surface.stains > 0.0).then(|| Vec::with_capacity(n));
         for (k, &coherent) in coherent.iter().enumerate() {
             let (i, j) = (k / side, k % side);
             let class = cover.class[k];
@@ -209,13 +209,15 @@ impl FeatureMap {
             let verge = verge.min(1.0 - wear);
             channels[0].push(height as f32);
             channels[1].push(variance as f32);
-            trail_share.push((1.0 - verge) * shade);
+            if let Some(share) = &mut trail_share {
+                share.push((1.0 - verge) * shade);
+            }
             for c in 0..3 {
                 let colour = trail_rgb[c] + verge * (own[c] - trail_rgb[c]);
                 colours[c].push(colour * shade);
             }
         }
-        if surface.stains > 0.0 {
+        if let Some(trail_share) = trail_share {
             // Stains darken the trail's colour wherever it shows (on the trail, its verge and
             // the worn tracks), in full where the noise exceeds one half. Drawn after every
             // height and variance, so that those do not move with them.
