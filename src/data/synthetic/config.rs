@@ -648,7 +648,11 @@ pub struct DrivingConfig {
     /// centre: on the authors' two samples the path runs half-way between the bright band's
     /// middle and its edge, beyond the 97th percentile of a benchmark whose drivers kept to the
     /// centre (`kinirl dataset-stats --compare-real`, "path's distance from the band's
-    /// middle"). Default [−0.6, 0.6].
+    /// middle"). Default [−0.6, 0.6]. Wider, [−0.69, 0.69] with a `lane_margin_m` of 0.5
+    /// (`experiments/probe_lane_lines*.json`), lowered both real samples' transfer NLL on all
+    /// four benchmarks it was trained on, with the judge a little lower on five of its seven
+    /// seeds (README, Realism); not yet the default, since a change of the benchmark re-runs
+    /// every table.
     pub lane_line: Span,
     /// Half the vehicle's width, m: the line keeps the vehicle's centre this far inside the
     /// trail's edge, so a narrow trail is driven down its middle. Default 1.
