@@ -86,7 +86,8 @@ pub struct Realism {
     pub by_edge: Vec<Group>,
     /// Every demonstrated move by its cell's distance from the map's border: the mean gain
     /// `log π(move)` with every channel − with kinematics alone (positive: the environment
-    /// helped; its interval treats the moves as independent, which those of one path are not).
+    /// helped; its interval treats the moves as independent, which those of one path are not);
+    /// bands without a move are left out.
     pub by_border: Vec<MoveGroup>,
     /// Per sample: its id, NLL with every channel and with kinematics alone.
     pub per_sample: Vec<(String, f64, f64)>,
@@ -214,6 +215,7 @@ pub fn realism(
     let by_border = gains
         .iter()
         .enumerate()
+        .filter(|(_, v)| !v.is_empty())
         .map(|(b, v)| MoveGroup {
             name: match b {
                 0 => format!("moves < {} cells from the border", BORDER_BANDS[0]),

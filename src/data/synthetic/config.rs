@@ -648,14 +648,15 @@ pub struct DrivingConfig {
     /// centre: on the authors' two samples the path runs half-way between the bright band's
     /// middle and its edge, beyond the 97th percentile of a benchmark whose drivers kept to the
     /// centre (`kinirl dataset-stats --compare-real`, "path's distance from the band's
-    /// middle"). Default [−0.6, 0.6]. Wider, [−0.69, 0.69] with a `lane_margin_m` of 0.5
-    /// (`experiments/probe_lane_lines*.json`), lowered both real samples' transfer NLL on all
-    /// four benchmarks it was trained on, with the judge a little lower on five of its seven
-    /// seeds (README, Realism); not yet the default, since a change of the benchmark re-runs
-    /// every table.
+    /// middle"). Default [−0.69, 0.69] with a `lane_margin_m` of 0.5 since 2026-12-22: wider
+    /// than the earlier [−0.6, 0.6] with 1 m, it lowered both real samples' transfer NLL on
+    /// all four benchmarks it was trained on (seeds 0, 33, 7, 11;
+    /// `experiments/probe_lane_lines*.json`), with the judge a little lower on five of its
+    /// seven seeds (README, Realism). The earlier drivers are `"lane_line": [-0.6, 0.6],
+    /// "lane_margin_m": 1` under `driving`.
     pub lane_line: Span,
-    /// Half the vehicle's width, m: the line keeps the vehicle's centre this far inside the
-    /// trail's edge, so a narrow trail is driven down its middle. Default 1.
+    /// How far inside the trail's edge the line keeps the vehicle's centre, m, so a narrow
+    /// trail is driven down its middle. Default 0.5 (1 before 2026-12-22; see `lane_line`).
     pub lane_margin_m: f64,
     /// Share of routes, drawn per route, whose driver holds each trail's worn line (drawn per
     /// trail from [`DrivingConfig::lane_line`]; see `worn_lines`) instead of a line of their
@@ -698,8 +699,8 @@ impl Default for DrivingConfig {
             max_routes_per_scene: 400,
             speed_jitter: 0.06,
             lane_wander_wavelength_m: 30.0,
-            lane_line: [-0.6, 0.6],
-            lane_margin_m: 1.0,
+            lane_line: [-0.69, 0.69],
+            lane_margin_m: 0.5,
             worn_line_follow: 0.0,
             clearing_entry_depth_m: 4.0,
             arc_max_curvature: 0.06,
