@@ -359,6 +359,8 @@ fn realism_groups_partition_the_samples_and_agree_with_them() {
     // per-sample NLL differences (NLL = −Σ log π / points).
     let moves: usize = items.iter().map(|i| i.sample.future.cells.len() - 1).sum();
     assert_eq!(r.by_border.iter().map(|m| m.moves).sum::<usize>(), moves);
+    // A band without moves is left out rather than reported with a NaN mean.
+    assert!(r.by_border.iter().all(|m| m.moves > 0 && m.gain.mean.is_finite()), "{:?}", r.by_border);
     let total: f64 = r.by_border.iter().map(|m| m.gain.mean * m.moves as f64).sum();
     let expected: f64 = items.iter().map(|i| diffs[i.info.id.as_str()] * i.sample.future.cells.len() as f64).sum();
     assert!((total - expected).abs() < 1e-6 * expected.abs().max(1.0), "{total} vs {expected}");
