@@ -822,14 +822,15 @@ mod tests {
         let mut p = profile("steady");
         p.lane_wander = 0.0;
         // Trail 0 runs along +x at y = 100, 4 m wide: left of its centre line is +y, and the
-        // room beside the vehicle is 2 − 1 m.
+        // room beside the vehicle is its half width less the margin.
+        let room = 2.0 - GeneratorConfig::default().driving.lane_margin_m;
         for line in [0.6, 0.0, -0.3] {
             for r in drive_on_line(&p, 3, false, 0, line) {
                 let straight: Vec<f64> =
                     r.ticks.iter().filter(|t| (40.0..120.0).contains(&t.state.x)).map(|t| t.state.y - 100.0).collect();
                 assert!(straight.len() > 50);
                 for y in straight {
-                    assert!((y - line).abs() < 0.2, "line {line}: {y} m from the centre line");
+                    assert!((y - line * room).abs() < 0.2, "line {line}: {y} m from the centre line");
                 }
             }
         }
