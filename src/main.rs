@@ -212,8 +212,20 @@ fn run(cli: Cli) -> Result<()> {
                         dir.display(),
                         mean_std.display()
                     );
-                    for (id, full, kin) in &r.per_sample {
-                        outln!("  {id}: NLL with every channel {full:.3}, kinematics alone {kin:.3}");
+                    for s in &r.per_sample {
+                        let swaps: Vec<String> = r
+                            .variants
+                            .iter()
+                            .zip(&s.variants)
+                            .map(|(v, n)| format!("{} {:+.3}", v.name, n - s.full))
+                            .collect();
+                        outln!(
+                            "  {}: NLL with every channel {:.3}, kinematics alone {:.3}; minus full: {}",
+                            s.id,
+                            s.full,
+                            s.kinematics_alone(),
+                            swaps.join(", ")
+                        );
                     }
                 }
                 // clap already requires `--data`, or `--samples` with `--mean-std`.

@@ -89,8 +89,29 @@ pub struct Realism {
     /// helped; its interval treats the moves as independent, which those of one path are not);
     /// bands without a move are left out.
     pub by_border: Vec<MoveGroup>,
-    /// Per sample: its id, NLL with every channel and with kinematics alone.
-    pub per_sample: Vec<(String, f64, f64)>,
+    /// Per sample: its NLL with every channel and under each input variant.
+    pub per_sample: Vec<SampleVariants>,
+}
+
+/// One sample's scores.
+#[derive(Clone, Debug, Serialize)]
+pub struct SampleVariants {
+    /// The sample's id.
+    pub id: String,
+    /// NLL with every channel.
+    pub full: f64,
+    /// NLL under each of [`Realism::variants`], in their order (the first is kinematics
+    /// alone). On the authors' two real samples these show what a swap costs on data the
+    /// authors' model was trained for: replacing blue alone costs it more than replacing every
+    /// environment channel, so a swap's cost on a benchmark reads against these, not zero.
+    pub variants: Vec<f64>,
+}
+
+impl SampleVariants {
+    /// NLL with kinematics alone.
+    pub fn kinematics_alone(&self) -> f64 {
+        self.variants[0]
+    }
 }
 
 /// An edit of the network input.
@@ -160,18 +181,19 @@ pub fn realism(
             Box::new(move |x: &mut Tensor<f32>| set_channel(x, c, KINEMATICS_ONLY_ENV[c])),
         ));
     }
-    let mut kinematics_alone = Vec::new();
+    let mut per_variant: Vec<Vec<f64>> = Vec::new();
     let mut moves_alone = Vec::new();
     for (name, edit) in &edits {
         let variant = score(method, items, norm, cfg, edit.as_ref())?;
         let v: Vec<f64> = variant.iter().map(|s| s.nll).collect();
-        if kinematics_alone.is_empty() {
-            kinematics_alone = v.clone();
+        if per_variant.is_empty() {
             moves_alone = variant;
         }
         let diff: Vec<f64> = v.iter().zip(&full).map(|(a, b)| a - b).collect();
         variants.push(Variant { name: name.clone(), nll: mean_ci(&v), minus_full: mean_ci(&diff) });
+        per_variant.push(v);
     }
+    let kinematics_alone = &per_variant[0];
     // The groups of the items that `key` labels, ordered by the labels' (rank, name).
     let groups = |key: &dyn Fn(&Item) -> Option<(u8, String)>| -> Vec<Group> {
         let mut labels: Vec<(u8, String)> = items.iter().filter_map(key).collect();
@@ -226,8 +248,13 @@ pub fn realism(
             gain: mean_ci(v),
         })
         .collect();
-    let per_sample =
-        items.iter().zip(full.iter().zip(&kinematics_alone)).map(|(it, (&f, &k))| (it.info.id.clone(), f, k)).collect();
+    let per_sample = (0..items.len())
+        .map(|i| SampleVariants {
+            id: items[i].info.id.clone(),
+            full: full[i],
+            variants: per_variant.iter().map(|v| v[i]).collect(),
+        })
+        .collect();
     Ok(Realism {
         samples: items.len(),
         uniform_nll: mean_ci(&uniform),

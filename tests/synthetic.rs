@@ -316,7 +316,7 @@ fn realism_groups_partition_the_samples_and_agree_with_them() {
     // The authors' model forecasts our paths far better than a uniform policy.
     assert!(r.full.mean < r.uniform_nll.mean - 0.2, "{r}");
     let diffs: std::collections::HashMap<&str, f64> =
-        r.per_sample.iter().map(|(id, f, k)| (id.as_str(), k - f)).collect();
+        r.per_sample.iter().map(|s| (s.id.as_str(), s.kinematics_alone() - s.full)).collect();
     for (by, groups) in [
         ("situation", &r.by_situation),
         ("trajectory type", &r.by_trajectory_type),
@@ -378,9 +378,19 @@ fn realism_of_real_samples_agrees_with_the_transfer_reference() {
     let cfg = kinirl::config::RunConfig::default();
     let t = kinirl::transfer::authors_reference(&dir, &cfg, 0).unwrap();
     assert_eq!(r.per_sample.len(), 2);
-    for ((id, full, kin), (with, without)) in r.per_sample.iter().zip(t.with_environment.iter().zip(&t.kinematics_only))
-    {
+    // Each variant's per-sample NLLs are the ones its mean is taken over.
+    for (v, variant) in r.variants.iter().enumerate() {
+        let mean = r.per_sample.iter().map(|s| s.variants[v]).sum::<f64>() / 2.0;
+        assert!((mean - variant.nll.mean).abs() < 1e-12, "{}: {mean} against {}", variant.name, variant.nll.mean);
+    }
+    for (s, (with, without)) in r.per_sample.iter().zip(t.with_environment.iter().zip(&t.kinematics_only)) {
+        let (id, full, kin) = (&s.id, s.full, s.kinematics_alone());
         assert_eq!((id, id), (&with.sample, &without.sample));
+        // Blue held at its constant costs the authors' model more than every environment
+        // channel replaced at once, on its own real data (README, Realism): the swap's cost on a
+        // benchmark reads against this, not against zero.
+        let blue = r.variants.iter().position(|v| v.name.contains("blue")).expect("a blue swap");
+        assert!(s.variants[blue] > kin, "{id}: blue swapped {} against kinematics alone {kin}", s.variants[blue]);
         assert!(
             (full - with.nll).abs() < 1e-9 && (kin - without.nll).abs() < 1e-9,
             "{id}: {full} {kin} against {} {}",
