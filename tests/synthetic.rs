@@ -383,13 +383,13 @@ fn realism_of_real_samples_agrees_with_the_transfer_reference() {
         let mean = r.per_sample.iter().map(|s| s.variants[v]).sum::<f64>() / 2.0;
         assert!((mean - variant.nll.mean).abs() < 1e-12, "{}: {mean} against {}", variant.name, variant.nll.mean);
     }
+    let blue = r.variants.iter().position(|v| v.name.contains("blue")).expect("a blue swap");
     for (s, (with, without)) in r.per_sample.iter().zip(t.with_environment.iter().zip(&t.kinematics_only)) {
         let (id, full, kin) = (&s.id, s.full, s.kinematics_alone());
         assert_eq!((id, id), (&with.sample, &without.sample));
         // Blue held at its constant costs the authors' model more than every environment
         // channel replaced at once, on its own real data (README, Realism): the swap's cost on a
         // benchmark reads against this, not against zero.
-        let blue = r.variants.iter().position(|v| v.name.contains("blue")).expect("a blue swap");
         assert!(s.variants[blue] > kin, "{id}: blue swapped {} against kinematics alone {kin}", s.variants[blue]);
         assert!(
             (full - with.nll).abs() < 1e-9 && (kin - without.nll).abs() < 1e-9,
