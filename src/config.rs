@@ -163,7 +163,7 @@ impl TrainSettings {
 }
 
 /// Augmentation and sampling of training data.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AugmentConfig {
     /// Rotation augmentation: `none` (default), `rot90` or `any`.
@@ -171,8 +171,17 @@ pub struct AugmentConfig {
     /// Resample trajectory types to equal shares per epoch (default false).
     pub balance: bool,
     /// Probability of the authors' `more_kinematic` replacement of the environment channels by
-    /// the constants of a flat open area (default 0: off; the authors' script uses 0.3).
+    /// the constants of a flat open area. Default 0.3, the authors' training script (0 until
+    /// 2026-12-24; 0 turns it off). On the 3000-sample benchmark the transfer check held its
+    /// floor on five seeds of eight of seed 7's benchmark with it and on three without
+    /// (`experiments/probe_samples3000_default_s7.json`, docs/REALISM_LOG.md).
     pub more_kinematic: f64,
+}
+
+impl Default for AugmentConfig {
+    fn default() -> Self {
+        AugmentConfig { rotation: Rotation::default(), balance: false, more_kinematic: 0.3 }
+    }
 }
 
 /// Evaluation settings.

@@ -286,7 +286,7 @@ fn preview_draws_scenes_and_sample_crops() {
 }
 
 #[test]
-#[ignore = "generates the default set (1000 samples, ~180 MB); run with --ignored --nocapture to time it"]
+#[ignore = "generates the default set (3000 samples, ~540 MB); run with --ignored --nocapture to time it"]
 fn default_set_generation_time_and_stats() {
     let dir = scratch("default");
     let start = std::time::Instant::now();

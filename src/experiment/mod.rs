@@ -427,8 +427,8 @@ mod tests {
         assert!(checked >= 40, "only {checked} documented defaults were compared");
     }
 
-    /// Every experiment file in `experiments/` parses and plans; the paper tables use the
-    /// authors' `more_kinematic` (0.3), and an ablation sweeps it.
+    /// Every experiment file in `experiments/` parses and plans; the paper tables and the
+    /// transfer checks use the authors' `more_kinematic` (0.3), and an ablation sweeps it.
     #[test]
     fn the_experiment_files_plan_with_the_authors_settings() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
@@ -437,7 +437,7 @@ mod tests {
             let path = entry.unwrap().path();
             let (e, name) = Experiment::read(&path).unwrap();
             let plan = e.plan(&path).unwrap();
-            if name.starts_with("paper_table") {
+            if name.starts_with("paper_table") || name.starts_with("transfer_check") {
                 assert!(plan.iter().all(|r| r.config.augment.more_kinematic == 0.3), "{name}");
             }
             if name == "ablation_more_kinematic" {

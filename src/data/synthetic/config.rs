@@ -19,7 +19,11 @@ pub type Span = [f64; 2];
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GeneratorConfig {
-    /// Number of samples to generate. Default 1000.
+    /// Number of samples to generate. Default 3000 (84 training scenes of 25) since
+    /// 2026-12-24, 1000 before: trained for 1000 steps, models of the 1000-sample benchmark
+    /// select their checkpoint at steps 300–600 and overfit after it, and with three times the
+    /// samples the transfer check holds its floor on 26 seeds of 32 over four benchmarks
+    /// against 11 of 24 over three (`experiments/transfer_check*.json`, docs/REALISM_LOG.md).
     pub samples: usize,
     /// Samples cut from one scene; the number of scenes is `ceil(samples / samples_per_scene)`
     /// and the samples are spread evenly over them. Default 25. Ten (100 scenes, 70 for
@@ -61,7 +65,7 @@ pub struct GeneratorConfig {
 impl Default for GeneratorConfig {
     fn default() -> Self {
         GeneratorConfig {
-            samples: 1000,
+            samples: 3000,
             samples_per_scene: 25,
             grid: 80,
             splits: SplitConfig::default(),
