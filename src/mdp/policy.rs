@@ -27,16 +27,41 @@ use crate::simd::simd_dispatch;
 use serde::{Deserialize, Serialize};
 
 /// A policy over the four actions for every state, stored per action (structure of arrays).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct Policy {
     /// The grid.
     pub grid: Grid,
     /// `π(a|s)` as `prob[a][s]` (single precision).
     pub prob: [Vec<f32>; N_ACTIONS],
-    /// The logits `l[a][s]`.
-    logit: [Vec<f64>; N_ACTIONS],
+    /// The logits.
+    logits: Logits,
     /// `Σ_a exp(l[a][s] − max_a l[a][s])` per state, in [1, 4] (NaN when every logit is −∞).
     norm: Vec<f64>,
+}
+
+/// Where a policy's logits come from.
+#[derive(Clone, Debug)]
+enum Logits {
+    /// `l[a][s]` per action (a network's output, the EKF's, the uniform policy's).
+    PerAction([Vec<f64>; N_ACTIONS]),
+    /// A solved MDP's: `l[a][s]` is `q(s')`, a function of the next cell `s'` only, kept once
+    /// per cell in a buffer of rows `cols + 2` wide with a ghost cell around the grid that
+    /// repeats the edge cell (a move off the grid stays put), so that the four logits of a
+    /// cell are its four neighbours in the buffer.
+    OfNextCell(Vec<f64>),
+}
+
+/// Two policies are equal when their grids, probabilities, normalisers and logits are, however
+/// the logits are kept.
+impl PartialEq for Policy {
+    fn eq(&self, other: &Self) -> bool {
+        self.grid == other.grid
+            && self.prob == other.prob
+            && self.norm.len() == other.norm.len()
+            && self.norm.iter().zip(&other.norm).all(|(a, b)| a.to_bits() == b.to_bits())
+            && (0..self.grid.len())
+                .all(|s| (0..N_ACTIONS).all(|a| self.logit(a, s).to_bits() == other.logit(a, s).to_bits()))
+    }
 }
 
 impl Policy {
@@ -76,13 +101,26 @@ impl Policy {
             let [l0, l1, l2, l3] = &logit;
             normalise([l0, l1, l2, l3], [p0, p1, p2, p3], &mut norm);
         }
-        Policy { grid, prob, logit, norm }
+        Policy { grid, prob, logits: Logits::PerAction(logit), norm }
+    }
+
+    /// The logit `l[a][s]`.
+    #[inline]
+    fn logit(&self, a: usize, s: usize) -> f64 {
+        match &self.logits {
+            Logits::PerAction(l) => l[a][s],
+            Logits::OfNextCell(q) => {
+                let w = self.grid.cols + 2;
+                let k = (s / self.grid.cols + 1) * w + s % self.grid.cols + 1;
+                q[[k + 1, k + w, k - 1, k - w][a]]
+            }
+        }
     }
 
     /// `log π(a|s)`: `l − max l − log Σ exp(l − max l)` over the state's logits `l`.
     #[inline]
     pub fn log_prob(&self, a: usize, s: usize) -> f64 {
-        let l = |b: usize| self.logit[b][s];
+        let l = |b: usize| self.logit(b, s);
         l(a) - (fmax(fmax(l(0), l(1)), fmax(l(2), l(3))) + ln(self.norm[s]))
     }
 
@@ -109,32 +147,48 @@ impl Policy {
             ));
         }
         // Authors: Q(s, a) = r(s') + γV(s'), a function of the next cell only; soft: the r(s)
-        // term is the same for every action and cancels in the softmax, so Q = γV(s').
-        let next_term: Vec<f64> = match backup {
-            Backup::Authors => reward.iter().zip(value).map(|(r, v)| beta * (r + discount * v)).collect(),
-            Backup::Soft => value.iter().map(|v| beta * discount * v).collect(),
-        };
-        if let Some(s) = next_term.iter().position(|v| !v.is_finite()) {
+        // term is the same for every action and cancels in the softmax, so Q = γV(s'). β·Q of
+        // each cell goes into a buffer with a ghost cell around the grid that repeats the edge.
+        let (rows, c) = (grid.rows, grid.cols);
+        let w = c + 2;
+        let mut q = vec![0.0; (rows + 2) * w];
+        for (x, (r, v)) in reward.chunks_exact(c).zip(value.chunks_exact(c)).enumerate() {
+            let row = &mut q[(x + 1) * w..(x + 2) * w];
+            let cells = &mut row[1..=c];
+            match backup {
+                Backup::Authors => {
+                    cells.iter_mut().zip(r.iter().zip(v)).for_each(|(q, (r, v))| *q = beta * (r + discount * v))
+                }
+                Backup::Soft => cells.iter_mut().zip(v).for_each(|(q, v)| *q = beta * discount * v),
+            }
+            (row[0], row[c + 1]) = (row[1], row[c]);
+        }
+        q.copy_within(w..2 * w, 0);
+        q.copy_within(rows * w..(rows + 1) * w, (rows + 1) * w);
+        // A branch-free scan first (it vectorises); the cell only when something is wrong.
+        if q.iter().fold(false, |bad, v| bad | !v.is_finite()) {
+            let s = (0..grid.len()).find(|s| !q[(s / c + 1) * w + s % c + 1].is_finite()).expect("found above");
             return Err(Error::invalid(
                 "policy",
-                format!("β·Q is {} at cell {:?} (reward or value not finite)", next_term[s], grid.cell(s)),
+                format!(
+                    "β·Q is {} at cell {:?} (reward or value not finite)",
+                    q[(s / c + 1) * w + s % c + 1],
+                    grid.cell(s)
+                ),
             ));
         }
-        // The logits are β·Q of the four neighbours: the rows of `next_term` shifted by one
-        // column either way, and the rows below and above (moves off the grid stay put).
-        let (n, c) = (grid.len(), grid.cols);
-        let mut logit: [Vec<f64>; N_ACTIONS] = std::array::from_fn(|_| Vec::with_capacity(n));
-        for x in 0..grid.rows {
-            let row = &next_term[x * c..(x + 1) * c];
-            let [right, up, left, down] = &mut logit;
-            right.extend_from_slice(&row[1..]);
-            right.push(row[c - 1]);
-            up.extend_from_slice(if x + 1 < grid.rows { &next_term[(x + 1) * c..(x + 2) * c] } else { row });
-            left.push(row[0]);
-            left.extend_from_slice(&row[..c - 1]);
-            down.extend_from_slice(if x > 0 { &next_term[(x - 1) * c..x * c] } else { row });
+        // The logits of a row's cells are the buffer's rows shifted by one column either
+        // way, and the rows below and above.
+        let n = grid.len();
+        let mut prob: [Vec<f32>; N_ACTIONS] = std::array::from_fn(|_| vec![0.0; n]);
+        let mut norm = vec![0.0; n];
+        for x in 0..rows {
+            let k = (x + 1) * w + 1;
+            let [p0, p1, p2, p3] = prob.each_mut().map(|p| &mut p[x * c..(x + 1) * c]);
+            let logit = [&q[k + 1..][..c], &q[k + w..][..c], &q[k - 1..][..c], &q[k - w..][..c]];
+            normalise(logit, [p0, p1, p2, p3], &mut norm[x * c..(x + 1) * c]);
         }
-        Ok(Policy::normalised(grid, logit))
+        Ok(Policy { grid, prob, logits: Logits::OfNextCell(q), norm })
     }
 }
 
@@ -151,9 +205,7 @@ simd_dispatch! {
         let [p0, p1, p2, p3] = prob;
         let (p0, p1, p2, p3) = (&mut p0[..n], &mut p1[..n], &mut p2[..n], &mut p3[..n]);
         for s in 0..n {
-            let m = fmax(fmax(l0[s], l1[s]), fmax(l2[s], l3[s]));
-            let e = [exp(l0[s] - m), exp(l1[s] - m), exp(l2[s] - m), exp(l3[s] - m)];
-            let sum = ((e[0] + e[1]) + e[2]) + e[3];
+            let (e, sum) = softmax([l0[s], l1[s], l2[s], l3[s]]);
             let scale = (1.0 / sum) as f32;
             norm[s] = sum;
             p0[s] = e[0] as f32 * scale;
@@ -162,6 +214,26 @@ simd_dispatch! {
             p3[s] = e[3] as f32 * scale;
         }
     }
+}
+
+/// `exp(l − max l)` of a state's four logits and their sum `((e₀ + e₁) + e₂) + e₃`, with
+/// `max l = max(max(l₀, l₁), max(l₂, l₃))`. The maximum's own term is `exp(0) = 1` exactly,
+/// so three exponentials are computed, not four: of each pair the smaller (`q`, `t`), and the
+/// smaller of the pairs' maxima (`u`); each goes through [`exp`] as the very logit it is, so
+/// every term has the bits `exp(l_a − max l)` gives (a tie gives `exp(0) = 1` either way).
+#[inline(always)]
+fn softmax([a, b, c, d]: [f64; N_ACTIONS]) -> ([f64; N_ACTIONS], f64) {
+    let (ab, cd) = (a > b, c > d);
+    let (p, q) = if ab { (a, b) } else { (b, a) };
+    let (r, t) = if cd { (c, d) } else { (d, c) };
+    let left = p > r;
+    let m = if left { p } else { r };
+    let u = if left { r } else { p };
+    let (eq, et, eu) = (exp(q - m), exp(t - m), exp(u - m));
+    // The pair maxima's terms: 1 for the one that is the maximum, `eu` for the other.
+    let (ep, er) = if left { (1.0, eu) } else { (eu, 1.0) };
+    let e = [if ab { ep } else { eq }, if ab { eq } else { ep }, if cd { er } else { et }, if cd { et } else { er }];
+    (e, ((e[0] + e[1]) + e[2]) + e[3])
 }
 
 /// How β changes over training.
@@ -278,23 +350,61 @@ mod tests {
 
     #[test]
     fn from_values_equals_from_logits_of_the_next_cells_and_rejects_non_finite_values() {
+        // Grids with one row and one column too, where the ghost cells are on both sides.
+        for g in [Grid { rows: 5, cols: 6 }, Grid { rows: 1, cols: 4 }, Grid { rows: 3, cols: 1 }] {
+            let r: Vec<f64> = (0..g.len()).map(|s| ((s * 13) % 5) as f64 * 0.2).collect();
+            let v: Vec<f64> = (0..g.len()).map(|s| ((s * 7) % 11) as f64 * 0.3).collect();
+            for backup in [Backup::Authors, Backup::Soft] {
+                let p = Policy::from_values(g, &r, &v, 0.9, backup, 20.0).unwrap();
+                let mut logit: [Vec<f64>; N_ACTIONS] = std::array::from_fn(|a| {
+                    (0..g.len())
+                        .map(|s| {
+                            let n = g.index(g.step(g.cell(s), a));
+                            match backup {
+                                Backup::Authors => 20.0 * (r[n] + 0.9 * v[n]),
+                                Backup::Soft => 20.0 * 0.9 * v[n],
+                            }
+                        })
+                        .collect()
+                });
+                assert_eq!(p, Policy::from_logits(g, logit.clone()).unwrap(), "{g:?} {backup:?}");
+                // The comparison sees a logit that differs in its last bit.
+                logit[2][g.len() - 1] = f64::from_bits(logit[2][g.len() - 1].to_bits() ^ 1);
+                assert_ne!(p, Policy::from_logits(g, logit).unwrap());
+            }
+        }
         let g = Grid { rows: 5, cols: 6 };
-        let r: Vec<f64> = (0..g.len()).map(|s| ((s * 13) % 5) as f64 * 0.2).collect();
-        let v: Vec<f64> = (0..g.len()).map(|s| ((s * 7) % 11) as f64 * 0.3).collect();
-        let p = Policy::from_values(g, &r, &v, 0.9, Backup::Authors, 20.0).unwrap();
-        let logit = std::array::from_fn(|a| {
-            (0..g.len())
-                .map(|s| {
-                    let n = g.index(g.step(g.cell(s), a));
-                    20.0 * (r[n] + 0.9 * v[n])
-                })
-                .collect()
-        });
-        assert_eq!(p, Policy::from_logits(g, logit).unwrap());
-        let mut bad = v.clone();
+        let r = vec![0.1; g.len()];
+        let mut bad = vec![0.3; g.len()];
         bad[8] = f64::NAN;
         let err = Policy::from_values(g, &r, &bad, 0.9, Backup::Authors, 20.0).unwrap_err().to_string();
         assert!(err.contains(&format!("{:?}", g.cell(8))), "{err}");
+    }
+
+    /// Three exponentials give the bits of four: on ties, signed zeros, −∞ and spread logits.
+    #[test]
+    fn softmax_of_three_exponentials_has_the_bits_of_four() {
+        let values = [0.0, -0.0, 1.5, -1.5, 1.5, -700.0, -800.0, f64::NEG_INFINITY, 3.25, 1e-300, -2.0];
+        let mut cases = 0;
+        for &a in &values {
+            for &b in &values {
+                for &c in &values {
+                    for &d in &values {
+                        let l = [a, b, c, d];
+                        let m = fmax(fmax(a, b), fmax(c, d));
+                        if m == f64::NEG_INFINITY {
+                            continue;
+                        }
+                        let want = l.map(|v| exp(v - m));
+                        let (got, sum) = softmax(l);
+                        assert_eq!(got.map(f64::to_bits), want.map(f64::to_bits), "{l:?}");
+                        assert_eq!(sum.to_bits(), (((want[0] + want[1]) + want[2]) + want[3]).to_bits());
+                        cases += 1;
+                    }
+                }
+            }
+        }
+        assert!(cases > 10_000);
     }
 
     #[test]

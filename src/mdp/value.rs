@@ -147,7 +147,7 @@ simd_dispatch! {
         let n = (rows + 2) * w;
         let view = |v: &[f64]| v.as_ptr().align_offset(64).min(8);
         let mut a = vec![0.0; n + 8];
-        let mut b = a.clone();
+        let mut b = vec![0.0; n + 8];
         let mut r = vec![0.0; n + 8];
         let o = view(&r);
         for x in 0..rows {
@@ -163,8 +163,7 @@ simd_dispatch! {
                 // The largest change, as the largest bit pattern of |change|: for non-negative
                 // floats the integer order is the numeric one, and an integer maximum
                 // vectorises (a float one does not, without reassociation).
-                let wide = if backup == Backup::Authors { authors_sweep_wide(a, b, r, [rows, c, w], gamma) } else { None };
-                let largest = wide.unwrap_or_else(|| {
+                let largest = {
                     let mut largest = 0i64;
                     for x in 1..=rows {
                         let k = x * w + FIRST;
@@ -188,7 +187,7 @@ simd_dispatch! {
                         }
                     }
                     largest
-                });
+                };
                 residual = f64::from_bits(largest as u64);
                 // Ghost columns and rows repeat the edge cells.
                 for x in 1..=rows {
@@ -210,73 +209,151 @@ simd_dispatch! {
     }
 }
 
-/// One sweep of the authors' backup by the AVX-512 kernel, when the kernels run at that level
-/// ([`crate::simd::level`]); `None` otherwise, and the caller's loop does it.
-fn authors_sweep_wide(a: &[f64], b: &mut [f64], r: &[f64], shape: [usize; 3], gamma: f64) -> Option<i64> {
+/// Synchronous value iteration with the authors' backup by the AVX-512 kernel
+/// ([`authors_sweep_avx512`]), when the kernels run at that level ([`crate::simd::level`])
+/// and a row is whole vectors of eight cells (the paper's 80); `None` otherwise, and
+/// [`sync_iterate`] does it. Returns what [`sync_iterate`] returns, to the bit.
+///
+/// Its layout stores each row's cells in lane order: lane `l` of the row's vector `j` (of
+/// `m = cols / 8`) is cell `l·m + j`, so a cell's left and right neighbours are in the same lane
+/// of the vectors before and after its own — no shuffle, except where a lane's run of cells
+/// ends (the row's first and last vectors). One ghost row above and below repeats the edge
+/// rows, as in [`sync_iterate`]; the rows start on 64-byte lines.
+fn authors_iterate_wide(
+    reward: &[f64],
+    g: Grid,
+    gamma: f64,
+    tolerance: f64,
+    max_iterations: usize,
+) -> Option<(Vec<f64>, usize, f64)> {
     #[cfg(target_arch = "x86_64")]
-    if crate::simd::level() == crate::simd::Level::Avx512 {
-        // SAFETY: `level` returns `Avx512` only when the CPU has it.
-        return Some(unsafe { authors_sweep_avx512(a, b, r, shape, gamma) });
+    if crate::simd::level() == crate::simd::Level::Avx512 && g.cols.is_multiple_of(8) {
+        let (rows, c, m) = (g.rows, g.cols, g.cols / 8);
+        let n = (rows + 2) * c;
+        let view = |v: &[f64]| v.as_ptr().align_offset(64).min(8);
+        let (mut a, mut b, mut r) = (vec![0.0; n + 8], vec![0.0; n + 8], vec![0.0; n + 8]);
+        let o = view(&r);
+        // Cell (x, l·m + j) at `(x + 1)·c + 8j + l`.
+        for (grid_row, row) in reward.chunks_exact(c).zip(r[o + c..].chunks_exact_mut(c)) {
+            for (j, vector) in row.chunks_exact_mut(8).enumerate() {
+                for (l, v) in vector.iter_mut().enumerate() {
+                    *v = grid_row[l * m + j];
+                }
+            }
+        }
+        let r = &r[o..o + n];
+        let (mut iterations, mut residual) = (0, f64::INFINITY);
+        while iterations < max_iterations && residual > tolerance {
+            iterations += 1;
+            let (oa, ob) = (view(&a), view(&b));
+            {
+                let b = &mut b[ob..ob + n];
+                // SAFETY: `level` returns `Avx512` only when the CPU has it.
+                residual = unsafe { authors_sweep_avx512(&a[oa..oa + n], b, r, rows, m, gamma) };
+                b.copy_within(c..2 * c, 0);
+                b.copy_within(rows * c..(rows + 1) * c, (rows + 1) * c);
+            }
+            std::mem::swap(&mut a, &mut b);
+        }
+        let a = &a[view(&a)..];
+        let mut value = vec![0.0; rows * c];
+        for (grid_row, row) in value.chunks_exact_mut(c).zip(a[c..].chunks_exact(c)) {
+            for (j, vector) in row.chunks_exact(8).enumerate() {
+                for (l, v) in vector.iter().enumerate() {
+                    grid_row[l * m + j] = *v;
+                }
+            }
+        }
+        return Some((value, iterations, residual));
     }
-    let _ = (a, b, r, shape, gamma);
+    let _ = (reward, g, gamma, tolerance, max_iterations);
     None
 }
 
-/// The authors' sweep of [`sync_iterate`] from the padded buffer `a` into `b` (`rows` rows of
-/// `c` cells from column [`FIRST`] of rows of width `w`, which start on 64-byte lines; `r`
-/// laid out alike): the loop the compiler makes of it loads the left and right neighbours as
-/// two more vectors, each across two cache lines; here they are shifted out of the centre
-/// vector and its neighbours in registers (`valignq`), so each vector of eight cells takes
-/// four aligned loads instead of six. The same operations on each cell in the same order
-/// (`r + γ·max(max(right, up), max(left, down))`, `vmaxpd` being `a > b ? a : b` as
-/// [`fmax`]) give the same bits. Returns the largest |change| as its bit pattern, taken with
-/// an integer maximum (for non-negative floats the integer order is the numeric one), which
-/// runs beside the floating-point maxima instead of on their ports; a row's last vector, when
-/// the row's length is not a multiple of eight, masks out the ghost and padding cells it
-/// covers.
+/// One sweep of the authors' backup in [`authors_iterate_wide`]'s layout, from `a` into rows
+/// `1 ..= rows` of `b` (`r` laid out alike), two rows at a time ([`authors_rows_avx512`]).
+/// Returns the largest |change|.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn authors_sweep_avx512(a: &[f64], b: &mut [f64], r: &[f64], [rows, c, w]: [usize; 3], gamma: f64) -> i64 {
+#[target_feature(enable = "avx512f,avx512dq")]
+fn authors_sweep_avx512(a: &[f64], b: &mut [f64], r: &[f64], rows: usize, m: usize, gamma: f64) -> f64 {
     use std::arch::x86_64::*;
-    let vectors = c.div_ceil(8);
-    let n = (rows + 2) * w;
-    assert!(w.is_multiple_of(8) && FIRST + 8 * vectors <= w && a.len() >= n && b.len() >= n && r.len() >= n);
-    let (p, g) = (a.as_ptr(), _mm512_set1_pd(gamma));
-    let magnitude = _mm512_set1_epi64(i64::MAX);
-    let mut largest = _mm512_setzero_si512();
-    // The lanes of a row's last vector that hold its cells.
-    let tail: __mmask8 = if c.is_multiple_of(8) { 0xff } else { (1u8 << (c % 8)) - 1 };
-    for x in 1..=rows {
-        let row = x * w + FIRST;
-        // SAFETY (every load and store below): the assertion keeps `row − 8 … row + 8·vectors
-        // + 8` (at most the end of row `x`'s padded line plus one vector, inside row `x + 1`)
-        // and `row ± w` of rows 0 … rows + 1 inside `a`, `b` and `r`.
-        let (mut before, mut here) = unsafe { (_mm512_loadu_pd(p.add(row - 8)), _mm512_loadu_pd(p.add(row))) };
-        for (j, k) in (row..row + 8 * vectors).step_by(8).enumerate() {
-            let (after, up, down, reward) = unsafe {
-                (
-                    _mm512_loadu_pd(p.add(k + 8)),
-                    _mm512_loadu_pd(p.add(k + w)),
-                    _mm512_loadu_pd(p.add(k - w)),
-                    _mm512_loadu_pd(r.as_ptr().add(k)),
-                )
-            };
-            let right =
-                _mm512_castsi512_pd(_mm512_alignr_epi64::<1>(_mm512_castpd_si512(after), _mm512_castpd_si512(here)));
-            let left =
-                _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(_mm512_castpd_si512(here), _mm512_castpd_si512(before)));
-            let v = _mm512_add_pd(
-                reward,
-                _mm512_mul_pd(g, _mm512_max_pd(_mm512_max_pd(right, up), _mm512_max_pd(left, down))),
-            );
-            let change = _mm512_and_si512(_mm512_castpd_si512(_mm512_sub_pd(v, here)), magnitude);
-            let lanes = if j + 1 < vectors { 0xff } else { tail };
-            largest = _mm512_mask_max_epi64(largest, lanes, change, largest);
-            unsafe { _mm512_storeu_pd(b.as_mut_ptr().add(k), v) };
-            (before, here) = (here, after);
-        }
+    let n = (rows + 2) * 8 * m;
+    assert!(m > 0 && a.len() >= n && b.len() >= n && r.len() >= n);
+    let mut largest = _mm512_setzero_pd();
+    let mut x = 1;
+    // SAFETY (both calls): the assertion keeps rows 0 … rows + 1 inside `a`, `b` and `r`, and
+    // the calls touch rows x … x + R − 1 ≤ rows and the rows next to them.
+    while x < rows {
+        unsafe { authors_rows_avx512::<2>(a, b, r, x, m, gamma, &mut largest) };
+        x += 2;
     }
-    _mm512_reduce_max_epi64(largest)
+    if x == rows {
+        unsafe { authors_rows_avx512::<1>(a, b, r, x, m, gamma, &mut largest) };
+    }
+    _mm512_reduce_max_pd(largest)
+}
+
+/// Rows `x … x + R − 1` of [`authors_sweep_avx512`]: per vector of eight cells, the same
+/// operations on each cell in the same order as [`sync_iterate`]
+/// (`r + γ·max(max(right, up), max(left, down))`, `vmaxpd` being `a > b ? a : b` as
+/// [`fmax`]), and the change's magnitude folded into the row's largest by one `vrangepd`
+/// (maximum of absolute values, sign cleared: exact). Of `R` rows together, each row's
+/// vector is the one above or below of its neighbour's, so a vector costs `2 + 2/R` loads.
+///
+/// # Safety
+/// Rows `x − 1 … x + R` of `8m` values must lie inside `a`, `b` and `r`, and the CPU must
+/// have AVX-512 F and DQ.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn authors_rows_avx512<const R: usize>(
+    a: &[f64],
+    b: &mut [f64],
+    r: &[f64],
+    x: usize,
+    m: usize,
+    gamma: f64,
+    largest: &mut std::arch::x86_64::__m512d,
+) {
+    use std::arch::x86_64::*;
+    let c = 8 * m;
+    // SAFETY (every load and store): inside rows x − 1 … x + R, by the caller's promise.
+    let load = |v: &[f64], k: usize| unsafe { _mm512_loadu_pd(v.as_ptr().add(k)) };
+    let g = _mm512_set1_pd(gamma);
+    let row: [usize; R] = std::array::from_fn(|i| (x + i) * c);
+    let first: [__m512d; R] = std::array::from_fn(|i| load(a, row[i]));
+    let last: [__m512d; R] = std::array::from_fn(|i| load(a, row[i] + c - 8));
+    // Lane l's run of cells goes on in lane l ± 1 of the other end's vector (lanes rotated
+    // by one); a move off the row — left from cell 0, right from cell c − 1 — stays put.
+    let rotate = |v: __m512d, lanes: bool| {
+        let v = _mm512_castpd_si512(v);
+        _mm512_castsi512_pd(if lanes { _mm512_alignr_epi64::<1>(v, v) } else { _mm512_alignr_epi64::<7>(v, v) })
+    };
+    let right_of_last: [__m512d; R] =
+        std::array::from_fn(|i| _mm512_mask_mov_pd(rotate(first[i], true), 0x80, last[i]));
+    let mut left: [__m512d; R] = std::array::from_fn(|i| _mm512_mask_mov_pd(rotate(last[i], false), 0x01, first[i]));
+    let mut here = first;
+    // One running maximum per row: a chain of `vrangepd` per row instead of one for all.
+    let mut most = [*largest; R];
+    for j in 0..m {
+        let right: [__m512d; R] =
+            std::array::from_fn(|i| if j + 1 < m { load(a, row[i] + 8 * j + 8) } else { right_of_last[i] });
+        let (above, below) = (load(a, row[R - 1] + 8 * j + c), load(a, row[0] + 8 * j - c));
+        for i in 0..R {
+            let k = row[i] + 8 * j;
+            let up = if i + 1 < R { here[i + 1] } else { above };
+            let down = if i > 0 { here[i - 1] } else { below };
+            let v = _mm512_add_pd(
+                load(r, k),
+                _mm512_mul_pd(g, _mm512_max_pd(_mm512_max_pd(right[i], up), _mm512_max_pd(left[i], down))),
+            );
+            most[i] = _mm512_range_pd::<0b1011>(_mm512_sub_pd(v, here[i]), most[i]);
+            unsafe { _mm512_storeu_pd(b.as_mut_ptr().add(k), v) };
+        }
+        left = here;
+        here = right;
+    }
+    *largest = most.into_iter().fold(*largest, |p, q| _mm512_max_pd(p, q));
 }
 
 /// Runs value iteration for `reward` (row-major, one value per cell) on `grid`. For the soft
@@ -290,7 +367,9 @@ pub fn value_iteration(grid: Grid, reward: &[f64], cfg: &ValueIterationConfig, b
             "one reward per cell",
         ));
     }
-    if let Some(i) = reward.iter().position(|r| !r.is_finite()) {
+    // A branch-free scan first (it vectorises); the position only when something is wrong.
+    if reward.iter().fold(false, |bad, r| bad | !r.is_finite()) {
+        let i = reward.iter().position(|r| !r.is_finite()).expect("found above");
         return Err(Error::invalid("reward map", format!("non-finite value at cell {:?}", grid.cell(i))));
     }
     if cfg.backup == Backup::Soft && !(beta > 0.0 && beta.is_finite()) {
@@ -299,8 +378,13 @@ pub fn value_iteration(grid: Grid, reward: &[f64], cfg: &ValueIterationConfig, b
     let gamma = cfg.discount;
     let bg = beta * gamma;
     if cfg.sweep == Sweep::Synchronous {
-        let (value, iterations, residual) =
-            sync_iterate(reward, grid, gamma, cfg.backup, bg, cfg.tolerance, cfg.max_iterations);
+        let wide = if cfg.backup == Backup::Authors {
+            authors_iterate_wide(reward, grid, gamma, cfg.tolerance, cfg.max_iterations)
+        } else {
+            None
+        };
+        let (value, iterations, residual) = wide
+            .unwrap_or_else(|| sync_iterate(reward, grid, gamma, cfg.backup, bg, cfg.tolerance, cfg.max_iterations));
         return Ok(ValueResult { value, iterations, residual, converged: residual <= cfg.tolerance });
     }
     // Gauss–Seidel: in place, row-major, as the authors' loop.
@@ -375,6 +459,9 @@ mod tests {
             Grid { rows: 1, cols: 5 },
             Grid { rows: 16, cols: 8 },
             Grid { rows: 23, cols: 37 },
+            Grid { rows: 7, cols: 24 },
+            Grid { rows: 1, cols: 16 },
+            Grid::square(80),
         ] {
             let r = reward(g);
             for backup in [Backup::Authors, Backup::Soft] {
