@@ -44,7 +44,7 @@ pub struct Policy {
 enum Logits {
     /// `l[a][s]` per action (a network's output, the EKF's, the uniform policy's).
     PerAction([Vec<f64>; N_ACTIONS]),
-    /// A solved MDP's: `l[a][s]` is `q(s')`, a function of the next cell `s'` only, kept once
+    /// A solved MDP's: `l[a][s]` is `β·Q(s')`, a function of the next cell `s'` only, kept once
     /// per cell in a buffer of rows `cols + 2` wide with a ghost cell around the grid that
     /// repeats the edge cell (a move off the grid stays put), so that the four logits of a
     /// cell are its four neighbours in the buffer.
@@ -220,7 +220,9 @@ simd_dispatch! {
 /// `max l = max(max(l₀, l₁), max(l₂, l₃))`. The maximum's own term is `exp(0) = 1` exactly,
 /// so three exponentials are computed, not four: of each pair the smaller (`q`, `t`), and the
 /// smaller of the pairs' maxima (`u`); each goes through [`exp`] as the very logit it is, so
-/// every term has the bits `exp(l_a − max l)` gives (a tie gives `exp(0) = 1` either way).
+/// every term has the bits `exp(l_a − max l)` gives (a tie gives `exp(0) = 1` either way) —
+/// unless every logit is −∞, where the sum, and so `norm` and `π`, are NaN either way and the
+/// caller reports it.
 #[inline(always)]
 fn softmax([a, b, c, d]: [f64; N_ACTIONS]) -> ([f64; N_ACTIONS], f64) {
     let (ab, cd) = (a > b, c > d);

@@ -212,7 +212,8 @@ simd_dispatch! {
 /// Synchronous value iteration with the authors' backup by the AVX-512 kernel
 /// ([`authors_sweep_avx512`]), when the kernels run at that level ([`crate::simd::level`])
 /// and a row is whole vectors of eight cells (the paper's 80); `None` otherwise, and
-/// [`sync_iterate`] does it. Returns what [`sync_iterate`] returns, to the bit.
+/// [`sync_iterate`] does it. Returns what [`sync_iterate`] returns, to the bit (for values
+/// that stay finite, as they do for finite rewards and γ < 1 short of overflow).
 ///
 /// Its layout stores each row's cells in lane order: lane `l` of the row's vector `j` (of
 /// `m = cols / 8`) is cell `l·m + j`, so a cell's left and right neighbours are in the same lane
@@ -450,8 +451,9 @@ mod tests {
         (v, iterations, residual)
     }
 
-    /// The padded-buffer kernel (ghost cells, masked residual) gives the definition's bits:
-    /// values, sweep count and residual, on grids with and without padding columns.
+    /// Both synchronous kernels — the padded buffer, and on AVX-512 the lane-strided one for
+    /// rows of whole vectors — give the definition's bits: values, sweep count and residual,
+    /// on grids with and without padding columns, odd row counts and one row.
     #[test]
     fn synchronous_iteration_equals_the_definition_bit_for_bit() {
         for g in [
