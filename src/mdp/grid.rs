@@ -122,6 +122,13 @@ impl Grid {
     }
 }
 
+/// Fills the ghost rows of a buffer of `rows` grid rows between one ghost row above and one
+/// below, each `width` wide, with the edge rows next to them: a move off the grid stays put.
+pub(super) fn repeat_edge_rows(buffer: &mut [f64], rows: usize, width: usize) {
+    buffer.copy_within(width..2 * width, 0);
+    buffer.copy_within(rows * width..(rows + 1) * width, (rows + 1) * width);
+}
+
 /// Repairs a path that skips cells: each gap is filled with unit moves (first along `x`, then
 /// along `y`), and repeated cells are dropped. Returns every output cell with the index of the
 /// input point it leads to (inserted cells belong to the point after the gap). (The authors'

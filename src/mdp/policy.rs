@@ -19,7 +19,7 @@
 //! constant at 20; [`SoftmaxSchedule`] makes β a function of the training step — constant (the
 //! default, as the code), or annealed linearly or geometrically from `start` to `end`.
 
-use super::grid::{Grid, N_ACTIONS};
+use super::grid::{repeat_edge_rows, Grid, N_ACTIONS};
 use super::simd::{exp, fmax, ln};
 use super::value::Backup;
 use crate::error::{Error, Result};
@@ -57,10 +57,8 @@ impl PartialEq for Policy {
     fn eq(&self, other: &Self) -> bool {
         self.grid == other.grid
             && self.prob == other.prob
-            && self.norm.len() == other.norm.len()
-            && self.norm.iter().zip(&other.norm).all(|(a, b)| a.to_bits() == b.to_bits())
-            && (0..self.grid.len())
-                .all(|s| (0..N_ACTIONS).all(|a| self.logit(a, s).to_bits() == other.logit(a, s).to_bits()))
+            && self.norm == other.norm
+            && (0..self.grid.len()).all(|s| (0..N_ACTIONS).all(|a| self.logit(a, s) == other.logit(a, s)))
     }
 }
 
@@ -110,8 +108,7 @@ impl Policy {
         match &self.logits {
             Logits::PerAction(l) => l[a][s],
             Logits::OfNextCell(q) => {
-                let w = self.grid.cols + 2;
-                let k = (s / self.grid.cols + 1) * w + s % self.grid.cols + 1;
+                let (k, w) = (padded(self.grid, s), self.grid.cols + 2);
                 q[[k + 1, k + w, k - 1, k - w][a]]
             }
         }
@@ -163,18 +160,13 @@ impl Policy {
             }
             (row[0], row[c + 1]) = (row[1], row[c]);
         }
-        q.copy_within(w..2 * w, 0);
-        q.copy_within(rows * w..(rows + 1) * w, (rows + 1) * w);
+        repeat_edge_rows(&mut q, rows, w);
         // A branch-free scan first (it vectorises); the cell only when something is wrong.
         if q.iter().fold(false, |bad, v| bad | !v.is_finite()) {
-            let s = (0..grid.len()).find(|s| !q[(s / c + 1) * w + s % c + 1].is_finite()).expect("found above");
+            let s = (0..grid.len()).find(|&s| !q[padded(grid, s)].is_finite()).expect("found above");
             return Err(Error::invalid(
                 "policy",
-                format!(
-                    "β·Q is {} at cell {:?} (reward or value not finite)",
-                    q[(s / c + 1) * w + s % c + 1],
-                    grid.cell(s)
-                ),
+                format!("β·Q is {} at cell {:?} (reward or value not finite)", q[padded(grid, s)], grid.cell(s)),
             ));
         }
         // The logits of a row's cells are the buffer's rows shifted by one column either
@@ -190,6 +182,12 @@ impl Policy {
         }
         Ok(Policy { grid, prob, logits: Logits::OfNextCell(q), norm })
     }
+}
+
+/// Where state `s` lies in [`Logits::OfNextCell`]'s buffer (rows `cols + 2` wide, after a
+/// ghost row and a ghost column).
+fn padded(grid: Grid, s: usize) -> usize {
+    (s / grid.cols + 1) * (grid.cols + 2) + s % grid.cols + 1
 }
 
 simd_dispatch! {

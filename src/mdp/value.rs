@@ -16,7 +16,7 @@
 //! `V = 0` and stop when the largest change of a sweep is `≤ tolerance` or after
 //! `max_iterations` sweeps; the result says which.
 
-use super::grid::Grid;
+use super::grid::{repeat_edge_rows, Grid};
 use super::simd::{exp, fmax};
 use crate::error::{Error, Result};
 use crate::simd::simd_dispatch;
@@ -195,8 +195,7 @@ simd_dispatch! {
                     b[k - 1] = b[k];
                     b[k + c] = b[k + c - 1];
                 }
-                b.copy_within(w..2 * w, 0);
-                b.copy_within(rows * w..(rows + 1) * w, (rows + 1) * w);
+                repeat_edge_rows(b, rows, w);
             }
             std::mem::swap(&mut a, &mut b);
         }
@@ -251,8 +250,7 @@ fn authors_iterate_wide(
                 let b = &mut b[ob..ob + n];
                 // SAFETY: `level` returns `Avx512` only when the CPU has it.
                 residual = unsafe { authors_sweep_avx512(&a[oa..oa + n], b, r, rows, m, gamma) };
-                b.copy_within(c..2 * c, 0);
-                b.copy_within(rows * c..(rows + 1) * c, (rows + 1) * c);
+                repeat_edge_rows(b, rows, c);
             }
             std::mem::swap(&mut a, &mut b);
         }
@@ -326,13 +324,18 @@ unsafe fn authors_rows_avx512<const R: usize>(
     let last: [__m512d; R] = std::array::from_fn(|i| load(a, row[i] + c - 8));
     // Lane l's run of cells goes on in lane l ± 1 of the other end's vector (lanes rotated
     // by one); a move off the row — left from cell 0, right from cell c − 1 — stays put.
-    let rotate = |v: __m512d, lanes: bool| {
+    let from_next_lane = |v: __m512d| {
         let v = _mm512_castpd_si512(v);
-        _mm512_castsi512_pd(if lanes { _mm512_alignr_epi64::<1>(v, v) } else { _mm512_alignr_epi64::<7>(v, v) })
+        _mm512_castsi512_pd(_mm512_alignr_epi64::<1>(v, v))
+    };
+    let from_previous_lane = |v: __m512d| {
+        let v = _mm512_castpd_si512(v);
+        _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(v, v))
     };
     let right_of_last: [__m512d; R] =
-        std::array::from_fn(|i| _mm512_mask_mov_pd(rotate(first[i], true), 0x80, last[i]));
-    let mut left: [__m512d; R] = std::array::from_fn(|i| _mm512_mask_mov_pd(rotate(last[i], false), 0x01, first[i]));
+        std::array::from_fn(|i| _mm512_mask_mov_pd(from_next_lane(first[i]), 0x80, last[i]));
+    let mut left: [__m512d; R] =
+        std::array::from_fn(|i| _mm512_mask_mov_pd(from_previous_lane(last[i]), 0x01, first[i]));
     let mut here = first;
     // One running maximum per row: a chain of `vrangepd` per row instead of one for all.
     let mut most = [*largest; R];
