@@ -208,17 +208,19 @@ simd_dispatch! {
     }
 }
 
-/// Synchronous value iteration with the authors' backup by the AVX-512 kernel
-/// ([`authors_sweep_avx512`]), when the kernels run at that level ([`crate::simd::level`])
-/// and a row is whole vectors of eight cells (the paper's 80); `None` otherwise, and
-/// [`sync_iterate`] does it. Returns what [`sync_iterate`] returns, to the bit (for values
-/// that stay finite, as they do for finite rewards and γ < 1 short of overflow).
+/// Synchronous value iteration with the authors' backup by the lane-strided kernel
+/// ([`authors_sweep`]), when the kernels run at the AVX2 or AVX-512 level
+/// ([`crate::simd::level`]) and a row is whole vectors of its `W` cells (four or eight; the
+/// paper's 80 is both); `None` otherwise, and [`sync_iterate`] does it. Returns what
+/// [`sync_iterate`] returns, to the bit (for values that stay finite, as they do for finite
+/// rewards and γ < 1 short of overflow).
 ///
 /// Its layout stores each row's cells in lane order: lane `l` of the row's vector `j` (of
-/// `m = cols / 8`) is cell `l·m + j`, so a cell's left and right neighbours are in the same lane
+/// `m = cols / W`) is cell `l·m + j`, so a cell's left and right neighbours are in the same lane
 /// of the vectors before and after its own — no shuffle, except where a lane's run of cells
-/// ends (the row's first and last vectors). One ghost row above and below repeats the edge
-/// rows, as in [`sync_iterate`]; the rows start on 64-byte lines.
+/// ends (the row's first and last vectors) — and each cell's neighbours come from registers or
+/// aligned loads instead of the four shifted loads of [`sync_iterate`]. One ghost row above and
+/// below repeats the edge rows, as in [`sync_iterate`]; the rows start on 64-byte lines.
 fn authors_iterate_wide(
     reward: &[f64],
     g: Grid,
@@ -227,15 +229,24 @@ fn authors_iterate_wide(
     max_iterations: usize,
 ) -> Option<(Vec<f64>, usize, f64)> {
     #[cfg(target_arch = "x86_64")]
-    if crate::simd::level() == crate::simd::Level::Avx512 && g.cols.is_multiple_of(8) {
-        let (rows, c, m) = (g.rows, g.cols, g.cols / 8);
+    {
+        use crate::simd::Level;
+        let w = match crate::simd::level() {
+            Level::Avx512 => 8,
+            Level::Avx2 => 4,
+            Level::Scalar => return None,
+        };
+        if !g.cols.is_multiple_of(w) {
+            return None;
+        }
+        let (rows, c, m) = (g.rows, g.cols, g.cols / w);
         let n = (rows + 2) * c;
         let view = |v: &[f64]| v.as_ptr().align_offset(64).min(8);
         let (mut a, mut b, mut r) = (vec![0.0; n + 8], vec![0.0; n + 8], vec![0.0; n + 8]);
         let o = view(&r);
-        // Cell (x, l·m + j) at `(x + 1)·c + 8j + l`.
+        // Cell (x, l·m + j) at `(x + 1)·c + w·j + l`.
         for (grid_row, row) in reward.chunks_exact(c).zip(r[o + c..].chunks_exact_mut(c)) {
-            for (j, vector) in row.chunks_exact_mut(8).enumerate() {
+            for (j, vector) in row.chunks_exact_mut(w).enumerate() {
                 for (l, v) in vector.iter_mut().enumerate() {
                     *v = grid_row[l * m + j];
                 }
@@ -247,9 +258,15 @@ fn authors_iterate_wide(
             iterations += 1;
             let (oa, ob) = (view(&a), view(&b));
             {
-                let b = &mut b[ob..ob + n];
-                // SAFETY: `level` returns `Avx512` only when the CPU has it.
-                residual = unsafe { authors_sweep_avx512(&a[oa..oa + n], b, r, rows, m, gamma) };
+                let (a, b) = (&a[oa..oa + n], &mut b[ob..ob + n]);
+                // SAFETY: `level` returns a level only when the CPU has it.
+                residual = unsafe {
+                    if w == 8 {
+                        authors_sweep_avx512(a, b, r, rows, m, gamma)
+                    } else {
+                        authors_sweep_avx2(a, b, r, rows, m, gamma)
+                    }
+                };
                 repeat_edge_rows(b, rows, c);
             }
             std::mem::swap(&mut a, &mut b);
@@ -257,107 +274,270 @@ fn authors_iterate_wide(
         let a = &a[view(&a)..];
         let mut value = vec![0.0; rows * c];
         for (grid_row, row) in value.chunks_exact_mut(c).zip(a[c..].chunks_exact(c)) {
-            for (j, vector) in row.chunks_exact(8).enumerate() {
+            for (j, vector) in row.chunks_exact(w).enumerate() {
                 for (l, v) in vector.iter().enumerate() {
                     grid_row[l * m + j] = *v;
                 }
             }
         }
-        return Some((value, iterations, residual));
+        Some((value, iterations, residual))
     }
-    let _ = (reward, g, gamma, tolerance, max_iterations);
-    None
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (reward, g, gamma, tolerance, max_iterations);
+        None
+    }
+}
+
+/// [`authors_sweep`] on AVX-512 registers of eight cells.
+///
+/// # Safety
+/// The CPU must have AVX-512 F and DQ.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq")]
+unsafe fn authors_sweep_avx512(a: &[f64], b: &mut [f64], r: &[f64], rows: usize, m: usize, gamma: f64) -> f64 {
+    authors_sweep::<lanes::Avx512>(a, b, r, rows, m, gamma)
+}
+
+/// [`authors_sweep`] on AVX registers of four cells.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn authors_sweep_avx2(a: &[f64], b: &mut [f64], r: &[f64], rows: usize, m: usize, gamma: f64) -> f64 {
+    authors_sweep::<lanes::Avx2>(a, b, r, rows, m, gamma)
 }
 
 /// One sweep of the authors' backup in [`authors_iterate_wide`]'s layout, from `a` into rows
-/// `1 ..= rows` of `b` (`r` laid out alike), two rows at a time ([`authors_rows_avx512`]).
-/// Returns the largest |change|.
+/// `1 ..= rows` of `b` (`r` laid out alike), two rows at a time ([`authors_rows`]). Returns
+/// the largest |change|. Inlined into a caller that enables `V`'s instructions.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
-fn authors_sweep_avx512(a: &[f64], b: &mut [f64], r: &[f64], rows: usize, m: usize, gamma: f64) -> f64 {
-    use std::arch::x86_64::*;
-    let n = (rows + 2) * 8 * m;
+#[inline(always)]
+fn authors_sweep<V: lanes::Lanes>(a: &[f64], b: &mut [f64], r: &[f64], rows: usize, m: usize, gamma: f64) -> f64 {
+    let n = (rows + 2) * V::W * m;
     assert!(m > 0 && a.len() >= n && b.len() >= n && r.len() >= n);
-    let mut largest = _mm512_setzero_pd();
+    let mut largest = V::splat(0.0);
     let mut x = 1;
     // SAFETY (both calls): the assertion keeps rows 0 … rows + 1 inside `a`, `b` and `r`, and
     // the calls touch rows x … x + R − 1 ≤ rows and the rows next to them.
     while x < rows {
-        unsafe { authors_rows_avx512::<2>(a, b, r, x, m, gamma, &mut largest) };
+        unsafe { authors_rows::<V, 2>(a, b, r, x, m, gamma, &mut largest) };
         x += 2;
     }
     if x == rows {
-        unsafe { authors_rows_avx512::<1>(a, b, r, x, m, gamma, &mut largest) };
+        unsafe { authors_rows::<V, 1>(a, b, r, x, m, gamma, &mut largest) };
     }
-    _mm512_reduce_max_pd(largest)
+    largest.reduce_max()
 }
 
-/// Rows `x … x + R − 1` of [`authors_sweep_avx512`]: per vector of eight cells, the same
-/// operations on each cell in the same order as [`sync_iterate`]
-/// (`r + γ·max(max(right, up), max(left, down))`, `vmaxpd` being `a > b ? a : b` as
-/// [`fmax`]), and the change's magnitude folded into the row's largest by one `vrangepd`
-/// (maximum of absolute values, sign cleared: exact). Of `R` rows together, each row's
-/// vector is the one above or below of its neighbour's, so a vector costs `2 + 2/R` loads.
+/// Rows `x … x + R − 1` of [`authors_sweep`]: per vector of `W` cells, the same operations on
+/// each cell in the same order as [`sync_iterate`] (`r + γ·max(max(right, up), max(left,
+/// down))`, `vmaxpd` being `a > b ? a : b` as [`fmax`]), and the change's magnitude folded into
+/// the row's largest ([`lanes::Lanes::largest_magnitude`]: exact). Of `R` rows together, each
+/// row's vector is the one above or below of its neighbour's, so a vector costs `2 + 2/R`
+/// loads.
 ///
 /// # Safety
-/// Rows `x − 1 … x + R` of `8m` values must lie inside `a`, `b` and `r`, and the CPU must
-/// have AVX-512 F and DQ.
+/// Rows `x − 1 … x + R` of `W·m` values must lie inside `a`, `b` and `r`, and the CPU must
+/// have `V`'s instructions.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq")]
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
-unsafe fn authors_rows_avx512<const R: usize>(
+unsafe fn authors_rows<V: lanes::Lanes, const R: usize>(
     a: &[f64],
     b: &mut [f64],
     r: &[f64],
     x: usize,
     m: usize,
     gamma: f64,
-    largest: &mut std::arch::x86_64::__m512d,
+    largest: &mut V,
 ) {
-    use std::arch::x86_64::*;
-    let c = 8 * m;
+    let (w, c) = (V::W, V::W * m);
     // SAFETY (every load and store): inside rows x − 1 … x + R, by the caller's promise.
-    let load = |v: &[f64], k: usize| unsafe { _mm512_loadu_pd(v.as_ptr().add(k)) };
-    let g = _mm512_set1_pd(gamma);
+    let load = |v: &[f64], k: usize| unsafe { V::load(v.as_ptr().add(k)) };
+    let g = V::splat(gamma);
     let row: [usize; R] = std::array::from_fn(|i| (x + i) * c);
-    let first: [__m512d; R] = std::array::from_fn(|i| load(a, row[i]));
-    let last: [__m512d; R] = std::array::from_fn(|i| load(a, row[i] + c - 8));
-    // Lane l's run of cells goes on in lane l ± 1 of the other end's vector (lanes rotated
-    // by one); a move off the row — left from cell 0, right from cell c − 1 — stays put.
-    let from_next_lane = |v: __m512d| {
-        let v = _mm512_castpd_si512(v);
-        _mm512_castsi512_pd(_mm512_alignr_epi64::<1>(v, v))
-    };
-    let from_previous_lane = |v: __m512d| {
-        let v = _mm512_castpd_si512(v);
-        _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(v, v))
-    };
-    let right_of_last: [__m512d; R] =
-        std::array::from_fn(|i| _mm512_mask_mov_pd(from_next_lane(first[i]), 0x80, last[i]));
-    let mut left: [__m512d; R] =
-        std::array::from_fn(|i| _mm512_mask_mov_pd(from_previous_lane(last[i]), 0x01, first[i]));
+    let first: [V; R] = std::array::from_fn(|i| load(a, row[i]));
+    let last: [V; R] = std::array::from_fn(|i| load(a, row[i] + c - w));
+    let right_of_last: [V; R] = std::array::from_fn(|i| V::right_of_last(first[i], last[i]));
+    let mut left: [V; R] = std::array::from_fn(|i| V::left_of_first(first[i], last[i]));
     let mut here = first;
-    // One running maximum per row: a chain of `vrangepd` per row instead of one for all.
+    // One running maximum per row: a chain per row instead of one for all.
     let mut most = [*largest; R];
     for j in 0..m {
-        let right: [__m512d; R] =
-            std::array::from_fn(|i| if j + 1 < m { load(a, row[i] + 8 * j + 8) } else { right_of_last[i] });
-        let (above, below) = (load(a, row[R - 1] + 8 * j + c), load(a, row[0] + 8 * j - c));
+        let right: [V; R] =
+            std::array::from_fn(|i| if j + 1 < m { load(a, row[i] + w * j + w) } else { right_of_last[i] });
+        let (above, below) = (load(a, row[R - 1] + w * j + c), load(a, row[0] + w * j - c));
         for i in 0..R {
-            let k = row[i] + 8 * j;
+            let k = row[i] + w * j;
             let up = if i + 1 < R { here[i + 1] } else { above };
             let down = if i > 0 { here[i - 1] } else { below };
-            let v = _mm512_add_pd(
-                load(r, k),
-                _mm512_mul_pd(g, _mm512_max_pd(_mm512_max_pd(right[i], up), _mm512_max_pd(left[i], down))),
-            );
-            most[i] = _mm512_range_pd::<0b1011>(_mm512_sub_pd(v, here[i]), most[i]);
-            unsafe { _mm512_storeu_pd(b.as_mut_ptr().add(k), v) };
+            let v = load(r, k).add(g.mul(right[i].max(up).max(left[i].max(down))));
+            most[i] = V::largest_magnitude(v.sub(here[i]), most[i]);
+            unsafe { v.store(b.as_mut_ptr().add(k)) };
         }
         left = here;
         here = right;
     }
-    *largest = most.into_iter().fold(*largest, |p, q| _mm512_max_pd(p, q));
+    *largest = most.into_iter().fold(*largest, |p, q| p.max(q));
+}
+
+/// The vector operations of [`authors_rows`], one implementation per register width. Every
+/// method is `#[inline(always)]`, so that it is compiled inside a caller that enables the
+/// instructions (`authors_sweep_avx512`, `authors_sweep_avx2`) and nowhere else.
+#[cfg(target_arch = "x86_64")]
+mod lanes {
+    use std::arch::x86_64::*;
+
+    /// A vector of `W` cells' values.
+    pub(super) trait Lanes: Copy {
+        /// Cells per vector.
+        const W: usize;
+        /// # Safety
+        /// `W` values from `p` must be readable.
+        unsafe fn load(p: *const f64) -> Self;
+        /// # Safety
+        /// `W` values from `p` must be writable.
+        unsafe fn store(self, p: *mut f64);
+        fn splat(v: f64) -> Self;
+        fn add(self, o: Self) -> Self;
+        fn sub(self, o: Self) -> Self;
+        fn mul(self, o: Self) -> Self;
+        /// Per lane `self > o ? self : o` (`vmaxpd`, as [`super::fmax`]).
+        fn max(self, o: Self) -> Self;
+        /// Per lane the larger of `|change|` and `most` (`most` ≥ 0), sign cleared.
+        fn largest_magnitude(change: Self, most: Self) -> Self;
+        /// The right neighbours of a row's last vector: lane `l`'s run of cells goes on in lane
+        /// `l + 1` of the first vector; the last lane's move right, off the row, stays put.
+        fn right_of_last(first: Self, last: Self) -> Self;
+        /// The left neighbours of a row's first vector: lane `l − 1` of the last vector; the
+        /// first lane's move left, off the row, stays put.
+        fn left_of_first(first: Self, last: Self) -> Self;
+        /// The largest lane.
+        fn reduce_max(self) -> f64;
+    }
+
+    /// Eight cells in an AVX-512 register.
+    #[derive(Clone, Copy)]
+    pub(super) struct Avx512(__m512d);
+
+    // SAFETY (every intrinsic): these methods are inlined only into callers that enable
+    // AVX-512 F and DQ (`authors_sweep_avx512`).
+    impl Lanes for Avx512 {
+        const W: usize = 8;
+        #[inline(always)]
+        unsafe fn load(p: *const f64) -> Self {
+            Avx512(unsafe { _mm512_loadu_pd(p) })
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f64) {
+            unsafe { _mm512_storeu_pd(p, self.0) }
+        }
+        #[inline(always)]
+        fn splat(v: f64) -> Self {
+            Avx512(unsafe { _mm512_set1_pd(v) })
+        }
+        #[inline(always)]
+        fn add(self, o: Self) -> Self {
+            Avx512(unsafe { _mm512_add_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn sub(self, o: Self) -> Self {
+            Avx512(unsafe { _mm512_sub_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn mul(self, o: Self) -> Self {
+            Avx512(unsafe { _mm512_mul_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn max(self, o: Self) -> Self {
+            Avx512(unsafe { _mm512_max_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn largest_magnitude(change: Self, most: Self) -> Self {
+            // `vrangepd`: the maximum of the absolute values, sign cleared.
+            Avx512(unsafe { _mm512_range_pd::<0b1011>(change.0, most.0) })
+        }
+        #[inline(always)]
+        fn right_of_last(first: Self, last: Self) -> Self {
+            let v = unsafe { _mm512_castpd_si512(first.0) };
+            let next = unsafe { _mm512_castsi512_pd(_mm512_alignr_epi64::<1>(v, v)) };
+            Avx512(unsafe { _mm512_mask_mov_pd(next, 0x80, last.0) })
+        }
+        #[inline(always)]
+        fn left_of_first(first: Self, last: Self) -> Self {
+            let v = unsafe { _mm512_castpd_si512(last.0) };
+            let previous = unsafe { _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(v, v)) };
+            Avx512(unsafe { _mm512_mask_mov_pd(previous, 0x01, first.0) })
+        }
+        #[inline(always)]
+        fn reduce_max(self) -> f64 {
+            unsafe { _mm512_reduce_max_pd(self.0) }
+        }
+    }
+
+    /// Four cells in an AVX register.
+    #[derive(Clone, Copy)]
+    pub(super) struct Avx2(__m256d);
+
+    // SAFETY (every intrinsic): these methods are inlined only into callers that enable AVX2
+    // (`authors_sweep_avx2`).
+    impl Lanes for Avx2 {
+        const W: usize = 4;
+        #[inline(always)]
+        unsafe fn load(p: *const f64) -> Self {
+            Avx2(unsafe { _mm256_loadu_pd(p) })
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f64) {
+            unsafe { _mm256_storeu_pd(p, self.0) }
+        }
+        #[inline(always)]
+        fn splat(v: f64) -> Self {
+            Avx2(unsafe { _mm256_set1_pd(v) })
+        }
+        #[inline(always)]
+        fn add(self, o: Self) -> Self {
+            Avx2(unsafe { _mm256_add_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn sub(self, o: Self) -> Self {
+            Avx2(unsafe { _mm256_sub_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn mul(self, o: Self) -> Self {
+            Avx2(unsafe { _mm256_mul_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn max(self, o: Self) -> Self {
+            Avx2(unsafe { _mm256_max_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        fn largest_magnitude(change: Self, most: Self) -> Self {
+            // Sign cleared, then `vmaxpd`: for values ≥ 0 the same as `vrangepd`'s.
+            let magnitude = unsafe { _mm256_andnot_pd(_mm256_set1_pd(-0.0), change.0) };
+            Avx2(unsafe { _mm256_max_pd(magnitude, most.0) })
+        }
+        #[inline(always)]
+        fn right_of_last(first: Self, last: Self) -> Self {
+            // Lanes (1, 2, 3, 0) of `first`, then the last lane from `last`.
+            let next = unsafe { _mm256_permute4x64_pd::<0b00_11_10_01>(first.0) };
+            Avx2(unsafe { _mm256_blend_pd::<0b1000>(next, last.0) })
+        }
+        #[inline(always)]
+        fn left_of_first(first: Self, last: Self) -> Self {
+            // Lanes (3, 0, 1, 2) of `last`, then the first lane from `first`.
+            let previous = unsafe { _mm256_permute4x64_pd::<0b10_01_00_11>(last.0) };
+            Avx2(unsafe { _mm256_blend_pd::<0b0001>(previous, first.0) })
+        }
+        #[inline(always)]
+        fn reduce_max(self) -> f64 {
+            let halves = unsafe { _mm256_max_pd(self.0, _mm256_permute2f128_pd::<1>(self.0, self.0)) };
+            let pair = unsafe { _mm256_max_pd(halves, _mm256_permute_pd::<0b0101>(halves)) };
+            unsafe { _mm256_cvtsd_f64(pair) }
+        }
+    }
 }
 
 /// Runs value iteration for `reward` (row-major, one value per cell) on `grid`. For the soft
@@ -454,9 +634,10 @@ mod tests {
         (v, iterations, residual)
     }
 
-    /// Both synchronous kernels — the padded buffer, and on AVX-512 the lane-strided one for
-    /// rows of whole vectors — give the definition's bits: values, sweep count and residual,
-    /// on grids with and without padding columns, odd row counts and one row.
+    /// Both synchronous kernels — the padded buffer, and on AVX2 and AVX-512 the lane-strided
+    /// one for rows of whole vectors — give the definition's bits: values, sweep count and
+    /// residual, on grids with and without padding columns, odd row counts and one row, at
+    /// every kernel level this CPU has.
     #[test]
     fn synchronous_iteration_equals_the_definition_bit_for_bit() {
         for g in [
@@ -466,6 +647,8 @@ mod tests {
             Grid { rows: 23, cols: 37 },
             Grid { rows: 7, cols: 24 },
             Grid { rows: 1, cols: 16 },
+            Grid { rows: 5, cols: 4 },
+            Grid { rows: 6, cols: 12 },
             Grid::square(80),
         ] {
             let r = reward(g);
@@ -478,14 +661,17 @@ mod tests {
                         backup,
                         ..Default::default()
                     };
-                    let got = value_iteration(g, &r, &cfg, 2.0).unwrap();
                     let (value, iterations, residual) = jacobi(g, &r, &cfg, 2.0 * 0.9);
-                    assert_eq!(got.iterations, iterations, "{g:?} {backup:?} {tolerance}");
-                    assert_eq!(got.residual.to_bits(), residual.to_bits());
-                    assert!(
-                        got.value.iter().zip(&value).all(|(a, b)| a.to_bits() == b.to_bits()),
-                        "{g:?} {backup:?} {tolerance}"
-                    );
+                    for level in crate::simd::available() {
+                        let got =
+                            crate::simd::with_level(level, || value_iteration(g, &r, &cfg, 2.0)).unwrap().unwrap();
+                        assert_eq!(got.iterations, iterations, "{level:?} {g:?} {backup:?} {tolerance}");
+                        assert_eq!(got.residual.to_bits(), residual.to_bits(), "{level:?} {g:?} {backup:?}");
+                        assert!(
+                            got.value.iter().zip(&value).all(|(a, b)| a.to_bits() == b.to_bits()),
+                            "{level:?} {g:?} {backup:?} {tolerance}"
+                        );
+                    }
                 }
             }
         }
