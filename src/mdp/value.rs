@@ -231,9 +231,10 @@ fn authors_iterate_wide(
     #[cfg(target_arch = "x86_64")]
     {
         use crate::simd::Level;
-        let w = match crate::simd::level() {
-            Level::Avx512 => 8,
-            Level::Avx2 => 4,
+        type SweepFn = unsafe fn(&[f64], &mut [f64], &[f64], usize, usize, f64) -> f64;
+        let (w, sweep): (usize, SweepFn) = match crate::simd::level() {
+            Level::Avx512 => (8, authors_sweep_avx512),
+            Level::Avx2 => (4, authors_sweep_avx2),
             Level::Scalar => return None,
         };
         if !g.cols.is_multiple_of(w) {
@@ -260,13 +261,7 @@ fn authors_iterate_wide(
             {
                 let (a, b) = (&a[oa..oa + n], &mut b[ob..ob + n]);
                 // SAFETY: `level` returns a level only when the CPU has it.
-                residual = unsafe {
-                    if w == 8 {
-                        authors_sweep_avx512(a, b, r, rows, m, gamma)
-                    } else {
-                        authors_sweep_avx2(a, b, r, rows, m, gamma)
-                    }
-                };
+                residual = unsafe { sweep(a, b, r, rows, m, gamma) };
                 repeat_edge_rows(b, rows, c);
             }
             std::mem::swap(&mut a, &mut b);
